@@ -1,0 +1,8 @@
+//! Telemetry file formats (documented in `docs/formats.md`).
+//!
+//! One CSV dialect for gyro, star, truth and starless files: `#` header lines carrying the
+//! format name and `key = value` metadata, one column-name line whose names carry their units,
+//! then one record per line. The same files are what real telemetry will be read from.
+
+pub mod csv;
+pub mod telemetry_dir;

@@ -1,0 +1,155 @@
+//! A telemetry directory: `gyro.csv`, `star.csv`, `truth.csv`, `starless.csv`.
+//!
+//! `padstream simulate` writes one; the estimators and replays read one. Truth and starless
+//! files exist only for simulated data.
+
+use std::fs::File;
+use std::io::{self, BufWriter};
+use std::path::{Path, PathBuf};
+
+use crate::formats::csv::{CsvWriter, FileMeta};
+use crate::scenario::{Scenario, ScenarioError};
+use crate::sim::Simulation;
+
+/// Gyro samples.
+pub const GYRO_FILE: &str = "gyro.csv";
+/// Star-tracker frames.
+pub const STAR_FILE: &str = "star.csv";
+/// Truth at every gyro epoch (simulated data only).
+pub const TRUTH_FILE: &str = "truth.csv";
+/// The starless intervals the simulator imposed (simulated data only).
+pub const STARLESS_FILE: &str = "starless.csv";
+
+/// Why a simulation could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    /// A file could not be created or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: io::Error,
+    },
+    /// The scenario is not usable.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+}
+
+/// What a simulation wrote.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct SimulationSummary {
+    /// Gyro samples (= truth rows).
+    pub gyro_samples: u64,
+    /// Star frames with an attitude.
+    pub star_valid: u64,
+    /// Star frames sent flagged blind (starless intervals).
+    pub star_blind: u64,
+    /// Star frames that were due but not sent (dropouts).
+    pub star_dropouts: u64,
+    /// The files written, in the order above.
+    pub files: Vec<PathBuf>,
+}
+
+fn create(dir: &Path, name: &str) -> Result<(PathBuf, BufWriter<File>), WriteError> {
+    let path = dir.join(name);
+    let file = File::create(&path).map_err(|source| WriteError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    Ok((path, BufWriter::with_capacity(1 << 20, file)))
+}
+
+fn io_at(path: &Path) -> impl Fn(io::Error) -> WriteError + '_ {
+    move |source| WriteError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn join(values: impl IntoIterator<Item = f64>) -> String {
+    values
+        .into_iter()
+        .map(|v| format!("{v:e}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// Simulates `scenario` into `dir` (created if missing). `progress(done, total)` is called
+/// every few thousand gyro samples.
+pub fn write_simulation(
+    scenario: &Scenario,
+    dir: &Path,
+    progress: &mut dyn FnMut(u64, u64),
+) -> Result<SimulationSummary, WriteError> {
+    let config = scenario.sim_config()?;
+    std::fs::create_dir_all(dir).map_err(io_at(dir))?;
+    let meta = FileMeta {
+        epoch: scenario.epoch.clone(),
+        time_system: "TAI".to_string(),
+        source: format!(
+            "padstream simulate, scenario `{}`, seed {}",
+            scenario.name, scenario.seed
+        ),
+        extra: Vec::new(),
+    };
+    let calibration = config.calibration;
+    let truth_meta = FileMeta {
+        extra: vec![
+            (
+                "scale_factor".to_string(),
+                join(calibration.scale_factor.iter().copied()),
+            ),
+            (
+                "misalignment".to_string(),
+                join(calibration.misalignment.iter().copied()),
+            ),
+        ],
+        ..meta.clone()
+    };
+    let starless = scenario.starless_intervals();
+
+    let (gyro_path, gyro_out) = create(dir, GYRO_FILE)?;
+    let (star_path, star_out) = create(dir, STAR_FILE)?;
+    let (truth_path, truth_out) = create(dir, TRUTH_FILE)?;
+    let (gaps_path, gaps_out) = create(dir, STARLESS_FILE)?;
+    let mut gyro_csv = CsvWriter::new::<crate::telemetry::GyroSample>(gyro_out, &meta)
+        .map_err(io_at(&gyro_path))?;
+    let mut star_csv = CsvWriter::new::<crate::telemetry::StarFrame>(star_out, &meta)
+        .map_err(io_at(&star_path))?;
+    let mut truth_csv = CsvWriter::new::<crate::telemetry::TruthSample>(truth_out, &truth_meta)
+        .map_err(io_at(&truth_path))?;
+    let mut gaps_csv = CsvWriter::new::<crate::telemetry::StarlessInterval>(gaps_out, &meta)
+        .map_err(io_at(&gaps_path))?;
+    for gap in &starless {
+        gaps_csv.write(gap).map_err(io_at(&gaps_path))?;
+    }
+
+    let sim = Simulation::new(config);
+    let total = sim.epochs();
+    let mut summary = SimulationSummary::default();
+    for epoch in sim {
+        truth_csv.write(&epoch.truth).map_err(io_at(&truth_path))?;
+        gyro_csv.write(&epoch.gyro).map_err(io_at(&gyro_path))?;
+        if let Some(frame) = &epoch.star {
+            star_csv.write(frame).map_err(io_at(&star_path))?;
+            if frame.status().is_valid() {
+                summary.star_valid += 1;
+            } else {
+                summary.star_blind += 1;
+            }
+        }
+        summary.star_dropouts += u64::from(epoch.dropped_star.is_some());
+        summary.gyro_samples += 1;
+        if summary.gyro_samples % 8192 == 0 {
+            progress(summary.gyro_samples, total);
+        }
+    }
+    progress(summary.gyro_samples, total);
+    gyro_csv.finish().map_err(io_at(&gyro_path))?;
+    star_csv.finish().map_err(io_at(&star_path))?;
+    truth_csv.finish().map_err(io_at(&truth_path))?;
+    gaps_csv.finish().map_err(io_at(&gaps_path))?;
+    summary.files = vec![gyro_path, star_path, truth_path, gaps_path];
+    Ok(summary)
+}
