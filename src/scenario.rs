@@ -42,8 +42,8 @@ pub enum ScenarioError {
         /// The underlying error.
         source: std::io::Error,
     },
-    /// The text is not valid TOML, or a key is unknown or has the wrong type.
-    #[error("{file}: key `{key}`: {reason}")]
+    /// The text is not valid TOML, or a key is unknown, missing or has the wrong type.
+    #[error("{file}: {}{reason}", key_prefix(.key))]
     Parse {
         /// The scenario file.
         file: String,
@@ -62,6 +62,14 @@ pub enum ScenarioError {
         /// Why the value is rejected.
         reason: String,
     },
+}
+
+fn key_prefix(key: &str) -> String {
+    if key.is_empty() {
+        String::new()
+    } else {
+        format!("key `{key}`: ")
+    }
 }
 
 /// A simulated run: orbit, maneuvers, gyro and star-tracker models, starless intervals.
