@@ -11,11 +11,10 @@ use nalgebra::Vector3;
 use padstream_messages::StarStatus;
 use serde::{Deserialize, Serialize};
 
-use crate::attitude::Axis;
 use crate::gyro_model::{GyroCalibration, GyroNoise};
 use crate::sim::SimConfig;
 use crate::sim::body_motion::{AxisSlew, Jitter, JitterMode};
-use crate::sim::orbit::{AngleOscillation, OrbitAngle, OrbitConfig, OrbitMotion, Window};
+use crate::sim::orbit::{AngleOscillation, OrbitConfig, OrbitMotion};
 use crate::sim::truth::TruthModel;
 use crate::telemetry::StarlessInterval;
 use crate::time::MissionTime;
@@ -202,39 +201,10 @@ pub struct StarlessConfig {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ManeuverConfig {
     /// A sinusoidal offset on an orbit angle (the §6.3 high slew is two of them; the RTW-like
-    /// scan is Hann-windowed ones): `a w(s) sin(2π s / P + phase)`.
-    OrbitOscillation {
-        /// `inclination` or `argument_of_latitude`.
-        target: OrbitAngle,
-        /// a, rad.
-        amplitude: f64,
-        /// P, s.
-        period: f64,
-        /// s of mission time.
-        start: f64,
-        /// s.
-        duration: f64,
-        /// rad.
-        #[serde(default)]
-        phase: f64,
-        /// `rect` (the dissertation's form) or `hann`.
-        #[serde(default)]
-        window: Window,
-    },
+    /// scan is Hann-windowed ones).
+    OrbitOscillation(AngleOscillation),
     /// A constant-rate slew about one body axis with raised-cosine ramps (§6.3.3).
-    AxisSlew {
-        /// `x`, `y` or `z`.
-        axis: Axis,
-        /// Plateau rate, rad/s.
-        rate: f64,
-        /// s of mission time.
-        start: f64,
-        /// Ramp-up start to ramp-down end, s.
-        duration: f64,
-        /// Length of each ramp, s.
-        #[serde(default)]
-        ramp: f64,
-    },
+    AxisSlew(AxisSlew),
 }
 
 /// `[jitter]`: `φ(t) = amplitude sin(2π frequency t)`.
@@ -301,16 +271,22 @@ fn ns(secs: f64) -> i64 {
     MissionTime::from_secs_f64(secs).map_or(i64::MAX, MissionTime::ns)
 }
 
-/// `YYYY-MM-DDTHH:MM:SS` with optional fraction and optional `Z`, fields in range.
+/// `YYYY-MM-DDTHH:MM:SS` with an optional fraction, fields in range. No `Z`: that designates
+/// UTC, and mission time is TAI.
 fn check_epoch(text: &str) -> Check {
+    if text.ends_with('Z') {
+        return Err(problem(
+            "epoch",
+            format!("`{text}`: the epoch is TAI, but `Z` designates UTC; drop the `Z`"),
+        ));
+    }
     let bad = || {
         problem(
             "epoch",
             format!("must be ISO-8601 `YYYY-MM-DDTHH:MM:SS[.fff]` (TAI), got `{text}`"),
         )
     };
-    let body = text.strip_suffix('Z').unwrap_or(text);
-    let (main, frac) = body.split_once('.').unwrap_or((body, ""));
+    let (main, frac) = text.split_once('.').unwrap_or((text, "0"));
     let b = main.as_bytes();
     let digits = |r: std::ops::Range<usize>| -> Option<u32> {
         let s = main.get(r)?;
@@ -321,7 +297,8 @@ fn check_epoch(text: &str) -> Check {
     if b.len() != 19 || b[4] != b'-' || b[7] != b'-' || b[10] != b'T' {
         return Err(bad());
     }
-    if b[13] != b':' || b[16] != b':' || !frac.bytes().all(|c| c.is_ascii_digit()) {
+    let frac_ok = !frac.is_empty() && frac.bytes().all(|c| c.is_ascii_digit());
+    if b[13] != b':' || b[16] != b':' || !frac_ok {
         return Err(bad());
     }
     let fields = [
@@ -392,8 +369,12 @@ impl Scenario {
     }
 
     fn check(&self) -> Check {
-        if self.name.trim().is_empty() {
-            return Err(problem("name", "must not be empty"));
+        // The name goes into file headers: one printable line.
+        if self.name.trim().is_empty() || self.name.chars().any(char::is_control) {
+            return Err(problem(
+                "name",
+                "must be a non-empty line without control characters",
+            ));
         }
         check_epoch(&self.epoch)?;
         positive("duration", self.duration)?;
@@ -479,36 +460,26 @@ impl Scenario {
 
         for (i, m) in self.maneuver.iter().enumerate() {
             let key = |k: &str| format!("maneuver[{i}].{k}");
-            match *m {
-                ManeuverConfig::OrbitOscillation {
-                    amplitude,
-                    period,
-                    start,
-                    duration,
-                    phase,
-                    ..
-                } => {
-                    finite(&key("amplitude"), amplitude)?;
-                    positive(&key("period"), period)?;
-                    non_negative(&key("start"), start)?;
-                    positive(&key("duration"), duration)?;
-                    finite(&key("phase"), phase)?;
+            match m {
+                ManeuverConfig::OrbitOscillation(o) => {
+                    finite(&key("amplitude"), o.amplitude)?;
+                    positive(&key("period"), o.period)?;
+                    non_negative(&key("start"), o.start)?;
+                    positive(&key("duration"), o.duration)?;
+                    finite(&key("phase"), o.phase)?;
                 }
-                ManeuverConfig::AxisSlew {
-                    rate,
-                    start,
-                    duration,
-                    ramp,
-                    ..
-                } => {
-                    finite(&key("rate"), rate)?;
-                    non_negative(&key("start"), start)?;
-                    positive(&key("duration"), duration)?;
-                    non_negative(&key("ramp"), ramp)?;
-                    if 2.0 * ramp > duration {
+                ManeuverConfig::AxisSlew(slew) => {
+                    finite(&key("rate"), slew.rate)?;
+                    non_negative(&key("start"), slew.start)?;
+                    positive(&key("duration"), slew.duration)?;
+                    non_negative(&key("ramp"), slew.ramp)?;
+                    if 2.0 * slew.ramp > slew.duration {
                         return Err(problem(
                             key("ramp"),
-                            format!("two ramps ({ramp} s each) do not fit in {duration} s"),
+                            format!(
+                                "two ramps ({} s each) do not fit in {} s",
+                                slew.ramp, slew.duration
+                            ),
                         ));
                     }
                 }
@@ -530,36 +501,8 @@ impl Scenario {
         let mut slews = Vec::new();
         for m in &self.maneuver {
             match *m {
-                ManeuverConfig::OrbitOscillation {
-                    target,
-                    amplitude,
-                    period,
-                    start,
-                    duration,
-                    phase,
-                    window,
-                } => oscillations.push(AngleOscillation {
-                    target,
-                    amplitude,
-                    period,
-                    start,
-                    duration,
-                    phase,
-                    window,
-                }),
-                ManeuverConfig::AxisSlew {
-                    axis,
-                    rate,
-                    start,
-                    duration,
-                    ramp,
-                } => slews.push(AxisSlew {
-                    axis,
-                    rate,
-                    start,
-                    duration,
-                    ramp,
-                }),
+                ManeuverConfig::OrbitOscillation(o) => oscillations.push(o),
+                ManeuverConfig::AxisSlew(slew) => slews.push(slew),
             }
         }
         let jitter = self.jitter.map(|j| Jitter {
@@ -620,12 +563,14 @@ mod tests {
     #[test]
     fn epoch_format() {
         assert!(check_epoch("2003-10-01T00:00:00").is_ok());
-        assert!(check_epoch("2003-10-01T23:59:60.125Z").is_ok());
+        assert!(check_epoch("2003-10-01T23:59:60.125").is_ok());
         for bad in [
             "2003-13-01T00:00:00",
             "2003-10-01 00:00:00",
             "yesterday",
             "2003-10-01T00:00",
+            "2003-10-01T00:00:00Z",
+            "2003-10-01T00:00:00.",
         ] {
             assert!(check_epoch(bad).is_err(), "{bad}");
         }

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use crate::formats::csv::{CsvWriter, FileMeta};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::Simulation;
+use crate::telemetry::{GyroSample, StarFrame, StarlessInterval, TruthSample};
 
 /// Gyro samples.
 pub const GYRO_FILE: &str = "gyro.csv";
@@ -113,14 +114,12 @@ pub fn write_simulation(
     let (star_path, star_out) = create(dir, STAR_FILE)?;
     let (truth_path, truth_out) = create(dir, TRUTH_FILE)?;
     let (gaps_path, gaps_out) = create(dir, STARLESS_FILE)?;
-    let mut gyro_csv = CsvWriter::new::<crate::telemetry::GyroSample>(gyro_out, &meta)
-        .map_err(io_at(&gyro_path))?;
-    let mut star_csv = CsvWriter::new::<crate::telemetry::StarFrame>(star_out, &meta)
-        .map_err(io_at(&star_path))?;
-    let mut truth_csv = CsvWriter::new::<crate::telemetry::TruthSample>(truth_out, &truth_meta)
-        .map_err(io_at(&truth_path))?;
-    let mut gaps_csv = CsvWriter::new::<crate::telemetry::StarlessInterval>(gaps_out, &meta)
-        .map_err(io_at(&gaps_path))?;
+    let mut gyro_csv = CsvWriter::new::<GyroSample>(gyro_out, &meta).map_err(io_at(&gyro_path))?;
+    let mut star_csv = CsvWriter::new::<StarFrame>(star_out, &meta).map_err(io_at(&star_path))?;
+    let mut truth_csv =
+        CsvWriter::new::<TruthSample>(truth_out, &truth_meta).map_err(io_at(&truth_path))?;
+    let mut gaps_csv =
+        CsvWriter::new::<StarlessInterval>(gaps_out, &meta).map_err(io_at(&gaps_path))?;
     for gap in &starless {
         gaps_csv.write(gap).map_err(io_at(&gaps_path))?;
     }

@@ -12,8 +12,9 @@ use serde::{Deserialize, Serialize};
 use crate::attitude::Axis;
 
 /// A constant-rate slew about one body axis (the dissertation's §6.3.3 per-axis slews), with
-/// raised-cosine ramps so the rate is continuous.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// raised-cosine ramps so the rate is continuous. The field names are the scenario keys.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct AxisSlew {
     /// The body axis of the slew.
     pub axis: Axis,
@@ -23,7 +24,8 @@ pub struct AxisSlew {
     pub start: f64,
     /// From the start of the ramp-up to the end of the ramp-down, s.
     pub duration: f64,
-    /// Length of each ramp, s (0 for a rate step); at most half the duration.
+    /// Length of each ramp, s (0, the default, for a rate step); at most half the duration.
+    #[serde(default)]
     pub ramp: f64,
 }
 

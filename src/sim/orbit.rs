@@ -68,8 +68,9 @@ pub enum Window {
 }
 
 /// `δ(t) = a w(s) sin(2π s / P + φ)`, `s = t − start`, on `[start, start + duration]`, added
-/// to one orbit angle.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// to one orbit angle. The field names are the scenario keys (SI units).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct AngleOscillation {
     /// The angle this term moves.
     pub target: OrbitAngle,
@@ -81,9 +82,11 @@ pub struct AngleOscillation {
     pub start: f64,
     /// Duration D, s.
     pub duration: f64,
-    /// Phase φ at the start, rad.
+    /// Phase φ at the start, rad (default 0).
+    #[serde(default)]
     pub phase: f64,
-    /// Envelope w.
+    /// Envelope w (default `rect`).
+    #[serde(default)]
     pub window: Window,
 }
 
