@@ -271,6 +271,18 @@ fn ns(secs: f64) -> i64 {
     MissionTime::from_secs_f64(secs).map_or(i64::MAX, MissionTime::ns)
 }
 
+/// Sample periods are exact in integer nanoseconds, so epochs never drift.
+fn whole_ns(key: &str, secs: f64) -> Check {
+    let ns = secs * 1e9;
+    if (ns - ns.round()).abs() > 1e-6 * ns.max(1.0) {
+        return Err(problem(
+            key,
+            format!("{secs} s is not a whole number of nanoseconds"),
+        ));
+    }
+    Ok(())
+}
+
 /// `YYYY-MM-DDTHH:MM:SS` with an optional fraction, fields in range. No `Z`: that designates
 /// UTC, and mission time is TAI.
 fn check_epoch(text: &str) -> Check {
@@ -388,6 +400,7 @@ impl Scenario {
 
         let g = &self.gyro;
         positive("gyro.period", g.period)?;
+        whole_ns("gyro.period", g.period)?;
         if ns(g.period) < 1000 {
             return Err(problem("gyro.period", "must be at least 1 µs"));
         }
@@ -423,6 +436,7 @@ impl Scenario {
 
         let s = &self.star;
         positive("star.period", s.period)?;
+        whole_ns("star.period", s.period)?;
         if ns(s.period) < ns(g.period) {
             return Err(problem(
                 "star.period",
