@@ -13,8 +13,10 @@
 #![forbid(unsafe_code)]
 
 pub mod attitude;
+pub mod estimators;
 pub mod formats;
 pub mod gyro_model;
+pub mod metrics;
 pub mod noise;
 pub mod scenario;
 pub mod sim;

@@ -29,7 +29,7 @@ impl MissionTime {
         // Split so that whole seconds convert exactly and only the fraction rounds.
         let s = self.0.div_euclid(NS_PER_S);
         let frac = self.0.rem_euclid(NS_PER_S);
-        s as f64 + frac as f64 * 1e-9
+        s as f64 + frac as f64 / 1e9
     }
 
     /// The time stamp nearest to `secs` seconds, or `None` if `secs` is not finite or out of

@@ -79,9 +79,23 @@ pub struct Epoch {
     pub dropped_star: Option<MissionTime>,
 }
 
+/// A whole simulated run in memory.
+#[derive(Debug, Clone, Default)]
+pub struct SimData {
+    /// Gyro samples, one per epoch.
+    pub gyro: Vec<GyroSample>,
+    /// Star frames that were sent (valid and blind).
+    pub stars: Vec<StarFrame>,
+    /// Truth at every gyro epoch.
+    pub truth: Vec<TruthSample>,
+    /// The imposed starless intervals.
+    pub starless: Vec<StarlessInterval>,
+}
+
 /// An iterator over the epochs of a scenario.
 #[derive(Debug, Clone)]
 pub struct Simulation {
+    starless: Vec<StarlessInterval>,
     truth: TruthModel,
     gyro: GyroErrorGenerator,
     star: StarFrameGenerator,
@@ -101,6 +115,7 @@ impl Simulation {
             config.noise,
             rng(config.seed, Stream::Gyro),
         );
+        let starless = config.starless.clone();
         let star = StarFrameGenerator::new(
             config.star_sigma,
             config.starless,
@@ -109,6 +124,7 @@ impl Simulation {
             rng(config.seed, Stream::Dropout),
         );
         Simulation {
+            starless,
             truth: config.truth,
             gyro,
             star,
@@ -129,6 +145,23 @@ impl Simulation {
     /// The true motion being simulated.
     pub fn truth_model(&self) -> &TruthModel {
         &self.truth
+    }
+
+    /// Runs the whole simulation into memory.
+    pub fn collect_all(self) -> SimData {
+        let n = self.epochs as usize;
+        let mut data = SimData {
+            gyro: Vec::with_capacity(n),
+            stars: Vec::new(),
+            truth: Vec::with_capacity(n),
+            starless: self.starless.clone(),
+        };
+        for epoch in self {
+            data.gyro.push(epoch.gyro);
+            data.truth.push(epoch.truth);
+            data.stars.extend(epoch.star);
+        }
+        data
     }
 }
 

@@ -1,0 +1,328 @@
+//! The fixed-interval Rauch–Tung–Striebel smoother over the EKF, in error-state form
+//! (algorithms.md §6). It uses the stars on both sides of a starless interval and keeps the
+//! process noise, so inside a gap it beats both the forward EKF and the batch.
+//!
+//! Storage: the forward pass keeps one checkpoint (the whole filter, ≈ 1.7 kB for 15 states,
+//! ≈ 0.3 kB for 6) after every star update. The backward pass re-propagates one checkpoint
+//! interval at a time from its checkpoint, which reproduces the forward pass bit for bit, and
+//! keeps that interval's per-step states (≈ 1.7 kB per gyro step for 15 states). With 1 Hz
+//! stars and 10 Hz gyro that is ≈ 6 MB per hour of data for 15 states (≈ 1.2 MB for 6), plus
+//! the merged events (≈ 80 B per gyro sample, ≈ 3 MB per hour) and the longest starless
+//! interval's steps (≈ 13 MB for 800 s) — a multi-orbit window fits in tens of MB.
+
+use nalgebra::{SMatrix, SVector};
+
+use super::ekf::{Ekf, reset};
+use super::events::Event;
+use super::model::{Calibration, Covariance, Transition, calibration_estimate};
+use super::{Estimate, EstimateError, FilterTuning, flags};
+use crate::attitude::{Quat, small_angle_error};
+use crate::time::MissionTime;
+
+/// One backward step: `C_k = P(k|k) Φ_kᵀ P(k+1|k)⁻¹`, the correction `C_k Δ_{k+1}` to add to
+/// `x̂(k|k)`, and `P_s(k) = P(k|k) + C_k (P_s(k+1) − P(k+1|k)) C_kᵀ` (algorithms.md §6).
+/// `delta` is `x_s(k+1) ⊟ x̂(k+1|k)`.
+pub fn rts_step<const N: usize>(
+    p_filtered: &SMatrix<f64, N, N>,
+    p_predicted: &SMatrix<f64, N, N>,
+    phi: &SMatrix<f64, N, N>,
+    delta: &SVector<f64, N>,
+    p_smoothed_next: &SMatrix<f64, N, N>,
+) -> Result<(SVector<f64, N>, SMatrix<f64, N, N>), EstimateError> {
+    let chol = p_predicted
+        .cholesky()
+        .ok_or(EstimateError::NotPositiveDefinite {
+            what: "predicted covariance P(k+1|k)",
+        })?;
+    // C_kᵀ = P(k+1|k)⁻¹ Φ P(k|k), as P(k|k) and P(k+1|k) are symmetric.
+    let gain = chol.solve(&(phi * p_filtered)).transpose();
+    let correction = gain * delta;
+    let p = p_filtered + gain * (p_smoothed_next - p_predicted) * gain.transpose();
+    Ok((correction, (p + p.transpose()) * 0.5))
+}
+
+fn dense_phi<const C: usize, const N: usize>(t: &Transition<C>) -> SMatrix<f64, N, N> {
+    let mut phi = SMatrix::<f64, N, N>::identity();
+    phi.fixed_view_mut::<3, 3>(0, 0).copy_from(&t.phi11);
+    for i in 0..3 {
+        for j in 0..C {
+            phi[(i, 3 + j)] = t.phi12[(i, j)];
+        }
+    }
+    phi
+}
+
+/// A state of the forward pass: attitude, calibration, covariance.
+#[derive(Debug, Clone, Copy)]
+struct State<const C: usize> {
+    attitude: Quat,
+    calibration: Calibration<C>,
+    covariance: Covariance<C>,
+}
+
+impl<const C: usize> State<C> {
+    fn of(f: &Ekf<C>) -> Self {
+        State {
+            attitude: *f.attitude(),
+            calibration: *f.calibration(),
+            covariance: *f.covariance(),
+        }
+    }
+}
+
+/// A smoothed state: the estimate and its dense covariance.
+#[derive(Debug, Clone, Copy)]
+struct Smoothed<const C: usize, const N: usize> {
+    attitude: Quat,
+    calibration: Calibration<C>,
+    covariance: SMatrix<f64, N, N>,
+}
+
+impl<const C: usize, const N: usize> Smoothed<C, N> {
+    fn estimate(&self, time: MissionTime, flags: u32) -> Estimate {
+        let cov = Covariance::<C>::from_dense(&self.covariance);
+        Estimate {
+            time,
+            attitude: self.attitude,
+            attitude_sigma: cov.attitude_sigma(),
+            calibration: calibration_estimate(&self.calibration),
+            calibration_sigma: cov.calibration_sigma(),
+            flags,
+        }
+    }
+}
+
+/// A frozen filter right after a star update (or the initialisation).
+struct Checkpoint<const C: usize> {
+    /// Index of the first event after the update.
+    next_event: usize,
+    filter: Ekf<C>,
+}
+
+/// The result of a smoother run.
+#[derive(Debug, Clone)]
+pub struct SmootherRun {
+    /// One smoothed estimate per gyro epoch from the first valid star frame on.
+    pub estimates: Vec<Estimate>,
+    /// Checkpoints the forward pass kept (one per star update).
+    pub checkpoints: usize,
+    /// The most gyro steps held at once in the backward pass.
+    pub longest_interval_steps: usize,
+}
+
+/// Runs the EKF forward over `events` and the RTS smoother backward. `N` must be `3 + C`
+/// (6 for the 6-state, 15 for the 15-state smoother).
+pub fn smooth<const C: usize, const N: usize>(
+    events: &[Event],
+    tuning: FilterTuning,
+) -> Result<SmootherRun, EstimateError> {
+    assert_eq!(N, 3 + C, "smooth::<C, N> needs N = 3 + C");
+    // Forward pass: keep a checkpoint after every update.
+    let mut filter: Option<Ekf<C>> = None;
+    let mut checkpoints: Vec<Checkpoint<C>> = Vec::new();
+    for (i, event) in events.iter().enumerate() {
+        match event {
+            Event::Star { time, measurement } => {
+                match &mut filter {
+                    None => filter = Some(Ekf::new(*time, measurement, tuning)),
+                    Some(f) => {
+                        f.update(measurement)?;
+                    }
+                }
+                if let Some(f) = &filter {
+                    checkpoints.push(Checkpoint {
+                        next_event: i + 1,
+                        filter: f.clone(),
+                    });
+                }
+            }
+            Event::Propagate { rate, dt, end } => {
+                if let Some(f) = &mut filter {
+                    f.propagate(rate, *dt, *end);
+                }
+            }
+            Event::Record { .. } => {}
+        }
+    }
+    if checkpoints.is_empty() {
+        return Err(EstimateError::NoValidStar);
+    }
+
+    // Backward pass, one checkpoint interval at a time, last first.
+    let mut reversed: Vec<Estimate> = Vec::new();
+    let mut next: Option<Smoothed<C, N>> = None;
+    let mut longest = 0;
+    for j in (0..checkpoints.len()).rev() {
+        let start = checkpoints[j].next_event;
+        let end = checkpoints
+            .get(j + 1)
+            .map_or(events.len(), |c| c.next_event - 1);
+        let mut f = checkpoints[j].filter.clone();
+        let mut states = vec![State::of(&f)];
+        let mut steps: Vec<Transition<C>> = Vec::new();
+        let mut records: Vec<(usize, MissionTime, u32)> = Vec::new();
+        // The update that created this checkpoint flags the record at its epoch.
+        let mut record_flags = flags::STAR_UPDATE;
+        for event in &events[start..end] {
+            match event {
+                Event::Record { time, coasted } => {
+                    let coast = if *coasted { flags::COASTED } else { 0 };
+                    records.push((states.len() - 1, *time, record_flags | coast));
+                    record_flags = 0;
+                }
+                Event::Propagate { rate, dt, end } => {
+                    steps.push(f.propagate(rate, *dt, *end).transition);
+                    states.push(State::of(&f));
+                }
+                Event::Star { .. } => unreachable!("star events only at checkpoint boundaries"),
+            }
+        }
+        longest = longest.max(steps.len());
+        let last = states[states.len() - 1];
+        let mut smoothed = next.unwrap_or(Smoothed {
+            attitude: last.attitude,
+            calibration: last.calibration,
+            covariance: last.covariance.to_dense(),
+        });
+        let mut r = records.len();
+        // Records at the interval's end state (none in practice) take the boundary solution.
+        while r > 0 && records[r - 1].0 == states.len() - 1 {
+            r -= 1;
+            let (_, time, fl) = records[r];
+            reversed.push(smoothed.estimate(time, fl));
+        }
+        for i in (0..steps.len()).rev() {
+            let filtered = &states[i];
+            let predicted = &states[i + 1];
+            let mut delta = SVector::<f64, N>::zeros();
+            let datt = small_angle_error(&predicted.attitude, &smoothed.attitude);
+            delta.fixed_rows_mut::<3>(0).copy_from(&datt);
+            let dcal = smoothed.calibration - predicted.calibration;
+            for k in 0..C {
+                delta[3 + k] = dcal[k];
+            }
+            let (correction, p_s) = rts_step(
+                &filtered.covariance.to_dense(),
+                &predicted.covariance.to_dense(),
+                &dense_phi::<C, N>(&steps[i]),
+                &delta,
+                &smoothed.covariance,
+            )?;
+            let mut dc = Calibration::<C>::zeros();
+            for k in 0..C {
+                dc[k] = correction[3 + k];
+            }
+            smoothed = Smoothed {
+                attitude: reset(
+                    &filtered.attitude,
+                    &correction.fixed_rows::<3>(0).into_owned(),
+                ),
+                calibration: filtered.calibration + dc,
+                covariance: p_s,
+            };
+            while r > 0 && records[r - 1].0 == i {
+                r -= 1;
+                let (_, time, fl) = records[r];
+                reversed.push(smoothed.estimate(time, fl));
+            }
+        }
+        next = Some(smoothed);
+    }
+    reversed.reverse();
+    Ok(SmootherRun {
+        estimates: reversed,
+        checkpoints: checkpoints.len(),
+        longest_interval_steps: longest,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+
+    /// A 2-state constant-velocity model observed in position: the forward Kalman filter plus
+    /// `rts_step` must give the posterior of all states given all data, which for a linear
+    /// Gaussian problem is the solution of one (block-tridiagonal) normal system.
+    #[test]
+    fn rts_equals_the_closed_form_posterior() {
+        let n = 12;
+        let dt = 0.7;
+        let f = Matrix2::new(1.0, dt, 0.0, 1.0);
+        let q = Matrix2::new(f64::powi(dt, 3) / 3.0, dt * dt / 2.0, dt * dt / 2.0, dt) * 0.04;
+        let r = 0.25;
+        let x0 = Vector2::new(1.0, -0.5);
+        let p0 = Matrix2::new(2.0, 0.3, 0.3, 1.0);
+        let y: Vec<f64> = (0..n)
+            .map(|k| (k as f64 * 0.9).sin() * 3.0 + 0.1 * k as f64)
+            .collect();
+
+        // Forward Kalman filter (update at every k, then predict).
+        let mut xf = Vec::new();
+        let mut pf = Vec::new();
+        let mut xp = vec![x0];
+        let mut pp = vec![p0];
+        for k in 0..n {
+            let (x, p) = (xp[k], pp[k]);
+            let s = p[(0, 0)] + r;
+            let kg = p.column(0) / s;
+            let x_up = x + kg * (y[k] - x[0]);
+            let i_kh = Matrix2::identity() - kg * Vector2::new(1.0, 0.0).transpose();
+            let p_up = i_kh * p * i_kh.transpose() + kg * kg.transpose() * r;
+            xf.push(x_up);
+            pf.push(p_up);
+            xp.push(f * x_up);
+            pp.push(f * p_up * f.transpose() + q);
+        }
+        // Backward.
+        let mut xs = vec![Vector2::zeros(); n];
+        let mut ps = vec![Matrix2::zeros(); n];
+        xs[n - 1] = xf[n - 1];
+        ps[n - 1] = pf[n - 1];
+        for k in (0..n - 1).rev() {
+            let delta = xs[k + 1] - xp[k + 1];
+            let (corr, p) = rts_step(&pf[k], &pp[k + 1], &f, &delta, &ps[k + 1]).unwrap();
+            xs[k] = xf[k] + corr;
+            ps[k] = p;
+        }
+
+        // Closed form: minimise the joint negative log-likelihood over all 2n states.
+        let dim = 2 * n;
+        let mut info = DMatrix::<f64>::zeros(dim, dim);
+        let mut rhs = DVector::<f64>::zeros(dim);
+        let add = |info: &mut DMatrix<f64>, i: usize, j: usize, m: &Matrix2<f64>| {
+            for a in 0..2 {
+                for b in 0..2 {
+                    info[(2 * i + a, 2 * j + b)] += m[(a, b)];
+                }
+            }
+        };
+        let p0i = p0.try_inverse().unwrap();
+        let qi = q.try_inverse().unwrap();
+        add(&mut info, 0, 0, &p0i);
+        let prior = p0i * x0;
+        rhs[0] += prior[0];
+        rhs[1] += prior[1];
+        for k in 0..n {
+            info[(2 * k, 2 * k)] += 1.0 / r;
+            rhs[2 * k] += y[k] / r;
+            if k + 1 < n {
+                add(&mut info, k, k, &(f.transpose() * qi * f));
+                add(&mut info, k + 1, k + 1, &qi);
+                add(&mut info, k, k + 1, &(-f.transpose() * qi));
+                add(&mut info, k + 1, k, &(-qi * f));
+            }
+        }
+        let cov = info.clone().try_inverse().unwrap();
+        let mean = &cov * rhs;
+        for k in 0..n {
+            for a in 0..2 {
+                assert!((xs[k][a] - mean[2 * k + a]).abs() < 1e-9, "mean k={k}");
+                for b in 0..2 {
+                    let c = cov[(2 * k + a, 2 * k + b)];
+                    assert!((ps[k][(a, b)] - c).abs() < 1e-9, "cov k={k}");
+                }
+            }
+        }
+    }
+}
