@@ -131,9 +131,9 @@ fn every_scenario_loads_runs_and_matches_its_set_up() {
             }
             assert_eq!(sf, 10_000.0, "{label}");
         } else if stem.starts_with("rtw") {
-            // Peak rates of the scan: 100 arcsec/s per oscillation.
+            // Peak rates of the scan: 200 arcsec/s per oscillation; i and Ω add in x/y.
             assert!(
-                ex.iter().all(|&v| (50.0..=150.0).contains(&v)),
+                ex.iter().all(|&v| (150.0..=450.0).contains(&v)),
                 "{label}: {ex:?}"
             );
             assert_eq!(sf, 2000.0, "{label}");

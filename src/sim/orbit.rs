@@ -49,7 +49,11 @@ impl OrbitConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum OrbitAngle {
-    /// The inclination i (rotation about the line of nodes: body x/y rates).
+    /// The right ascension of the ascending node Ω (body x/y rates `Ω̇ sin i (sin u, cos u)`
+    /// and z rate `Ω̇ cos i`).
+    Raan,
+    /// The inclination i (rotation about the line of nodes: body x/y rates
+    /// `i̇ (cos u, −sin u)`, orthogonal to those of Ω).
     Inclination,
     /// The argument of latitude u (rotation about the orbit normal: body z rate).
     ArgumentOfLatitude,
@@ -162,6 +166,10 @@ impl OrbitMotion {
         for osc in &self.oscillations {
             let (d, d_rate) = osc.offset_and_rate(t);
             match osc.target {
+                OrbitAngle::Raan => {
+                    a.raan += d;
+                    a.raan_rate += d_rate;
+                }
                 OrbitAngle::Inclination => {
                     a.inclination += d;
                     a.inclination_rate += d_rate;
