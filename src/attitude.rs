@@ -143,7 +143,13 @@ pub fn from_wire(xyzw: [f64; 4], tolerance: f64) -> Result<Quat, QuaternionError
     if (norm - 1.0).abs() > tolerance {
         return Err(QuaternionError::NotUnit { norm, tolerance });
     }
-    Ok(canonical(&UnitQuaternion::from_quaternion(q)))
+    // Keep the bits of numbers that are unit to round-off, so files round-trip exactly.
+    let unit = if (norm - 1.0).abs() <= 4.0 * f64::EPSILON {
+        UnitQuaternion::new_unchecked(q)
+    } else {
+        UnitQuaternion::from_quaternion(q)
+    };
+    Ok(canonical(&unit))
 }
 
 #[cfg(test)]

@@ -18,6 +18,7 @@ pub mod formats;
 pub mod gyro_model;
 pub mod metrics;
 pub mod noise;
+pub mod offline;
 pub mod scenario;
 pub mod sim;
 pub mod telemetry;

@@ -120,6 +120,39 @@ pub fn metrics(
     Some(m)
 }
 
+/// A table in the dissertation's layout: per row the roll, pitch and yaw standard deviations
+/// and the pointing angle error, all in arcseconds; then RMS, max and the within-1σ fractions.
+pub fn format_table(rows: &[(String, Option<Metrics>)]) -> String {
+    let width = rows.iter().map(|(l, _)| l.len()).max().unwrap_or(0).max(6);
+    let mut out = format!(
+        "{:width$}  {:>8} {:>8} {:>8} {:>9}   {:>8} {:>8} {:>8}  {:>5} {:>5} {:>5}\n",
+        "", "Roll", "Pitch", "Yaw", "Pointing", "RMS r", "RMS p", "Max p", "1σ r", "1σ p", "1σ y"
+    );
+    for (label, m) in rows {
+        match m {
+            Some(m) => {
+                let sd = m.std_arcsec();
+                let rms = m.axes.map(|a| a.rms / ARCSEC);
+                out += &format!(
+                    "{label:width$}  {:>8.3} {:>8.3} {:>8.3} {:>9.3}   {:>8.3} {:>8.3} {:>8.3}  {:>5.2} {:>5.2} {:>5.2}\n",
+                    sd[0],
+                    sd[1],
+                    sd[2],
+                    m.pointing_arcsec(),
+                    rms[0],
+                    rms[1],
+                    m.axes[1].max_abs / ARCSEC,
+                    m.within_one_sigma[0],
+                    m.within_one_sigma[1],
+                    m.within_one_sigma[2],
+                );
+            }
+            None => out += &format!("{label:width$}  (no samples)\n"),
+        }
+    }
+    out
+}
+
 /// Whether `t` lies in any of `gaps`.
 pub fn in_gaps(gaps: &[StarlessInterval], t: MissionTime) -> bool {
     gaps.iter().any(|g| g.contains(t))

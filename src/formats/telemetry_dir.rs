@@ -7,7 +7,8 @@ use std::fs::File;
 use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
 
-use crate::formats::csv::{CsvWriter, FileMeta};
+use crate::formats::csv::{CsvWriter, FileMeta, ReadError, read_csv};
+use crate::offline::ProductRow;
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::Simulation;
 use crate::telemetry::{GyroSample, StarFrame, StarlessInterval, TruthSample};
@@ -151,4 +152,53 @@ pub fn write_simulation(
     gaps_csv.finish().map_err(io_at(&gaps_path))?;
     summary.files = vec![gyro_path, star_path, truth_path, gaps_path];
     Ok(summary)
+}
+
+/// A telemetry directory read back: gyro and star streams, and truth where present.
+#[derive(Debug, Clone)]
+pub struct TelemetryData {
+    /// Gyro samples in file order.
+    pub gyro: Vec<GyroSample>,
+    /// Star frames in file order.
+    pub stars: Vec<StarFrame>,
+    /// Truth per gyro epoch (`truth.csv`, simulated data only).
+    pub truth: Option<Vec<TruthSample>>,
+    /// Imposed starless intervals (`starless.csv`, simulated data only).
+    pub starless: Option<Vec<StarlessInterval>>,
+    /// The gyro file's `epoch` header.
+    pub epoch: Option<String>,
+}
+
+/// Reads `gyro.csv` and `star.csv` from `dir`, and `truth.csv`/`starless.csv` if they exist.
+pub fn read_telemetry(dir: &Path) -> Result<TelemetryData, ReadError> {
+    let gyro = read_csv::<GyroSample>(&dir.join(GYRO_FILE))?;
+    let stars = read_csv::<StarFrame>(&dir.join(STAR_FILE))?;
+    let optional = |name: &str| dir.join(name).exists().then(|| dir.join(name));
+    let truth = match optional(TRUTH_FILE) {
+        Some(p) => Some(read_csv::<TruthSample>(&p)?.records),
+        None => None,
+    };
+    let starless = match optional(STARLESS_FILE) {
+        Some(p) => Some(read_csv::<StarlessInterval>(&p)?.records),
+        None => None,
+    };
+    Ok(TelemetryData {
+        epoch: gyro.meta("epoch").map(str::to_string),
+        gyro: gyro.records,
+        stars: stars.records,
+        truth,
+        starless,
+    })
+}
+
+/// Writes an attitude product file (`padstream-attitude/1`).
+pub fn write_product(path: &Path, rows: &[ProductRow], meta: &FileMeta) -> Result<(), WriteError> {
+    let file = File::create(path).map_err(io_at(path))?;
+    let mut csv = CsvWriter::new::<ProductRow>(BufWriter::with_capacity(1 << 20, file), meta)
+        .map_err(io_at(path))?;
+    for row in rows {
+        csv.write(row).map_err(io_at(path))?;
+    }
+    csv.finish().map_err(io_at(path))?;
+    Ok(())
 }

@@ -1,5 +1,6 @@
 //! `padstream`: the command-line front end of the library.
 
+mod estimate;
 mod simulate;
 
 use std::process::ExitCode;
@@ -18,6 +19,10 @@ struct Cli {
 enum Command {
     /// Simulate gyro, star-tracker and truth telemetry from a scenario file.
     Simulate(simulate::Args),
+    /// Estimate the attitude from a telemetry directory (EKF, batch or smoother; splice).
+    Estimate(estimate::EstimateArgs),
+    /// Compare attitude products against the simulated truth (the dissertation's metrics).
+    Evaluate(estimate::EvaluateArgs),
 }
 
 fn main() -> ExitCode {
@@ -31,6 +36,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => simulate::run(args),
+        Command::Estimate(args) => estimate::run_estimate(args),
+        Command::Evaluate(args) => estimate::run_evaluate(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

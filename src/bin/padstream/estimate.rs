@@ -1,0 +1,196 @@
+//! `padstream estimate` and `padstream evaluate`: telemetry in, attitude product out, and the
+//! product against truth.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use padstream::estimators::FilterTuning;
+use padstream::formats::csv::{FileMeta, read_csv};
+use padstream::formats::telemetry_dir::{read_telemetry, write_product};
+use padstream::metrics::{format_table, in_gaps, metrics};
+use padstream::offline::{Method, ProductRow, Source, SpliceSettings, estimate, splice};
+
+/// Arguments of `padstream estimate`.
+#[derive(Debug, clap::Args)]
+pub struct EstimateArgs {
+    /// Telemetry directory (gyro.csv, star.csv).
+    #[arg(long)]
+    data: PathBuf,
+    /// ekf6, ekf15, batch6, batch15, rts6 or rts15.
+    #[arg(long)]
+    method: Method,
+    /// Splice this method over the starless intervals (with an EKF method).
+    #[arg(long)]
+    splice: Option<Method>,
+    /// Output file (padstream-attitude/1 CSV); default DATA/attitude_<method>.csv.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Filter tuning (TOML, keys of `FilterTuning`); default: Table 6.1 noise.
+    #[arg(long)]
+    filter_config: Option<PathBuf>,
+    /// Data used before each starless interval by the splice, s.
+    #[arg(long, default_value_t = SpliceSettings::default().pre_margin_s)]
+    pre_margin: f64,
+    /// Data used after each starless interval by the splice, s.
+    #[arg(long, default_value_t = SpliceSettings::default().post_margin_s)]
+    post_margin: f64,
+    /// A starless interval is a span without a valid star frame longer than this, s.
+    #[arg(long, default_value_t = SpliceSettings::default().gap_threshold_s)]
+    gap_threshold: f64,
+}
+
+/// Reads a filter configuration file.
+pub fn tuning(path: Option<&Path>) -> anyhow::Result<FilterTuning> {
+    let Some(path) = path else {
+        return Ok(FilterTuning::default());
+    };
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let t: FilterTuning = toml::from_str(&text)
+        .with_context(|| format!("{}: invalid filter config", path.display()))?;
+    Ok(t)
+}
+
+fn spinner(msg: &str) -> anyhow::Result<ProgressBar> {
+    let bar = ProgressBar::new_spinner()
+        .with_style(ProgressStyle::with_template("{spinner} {msg} {elapsed}").context("template")?);
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    bar.set_message(msg.to_string());
+    Ok(bar)
+}
+
+pub fn run_estimate(args: EstimateArgs) -> anyhow::Result<()> {
+    for (name, v) in [
+        ("--pre-margin", args.pre_margin),
+        ("--post-margin", args.post_margin),
+        ("--gap-threshold", args.gap_threshold),
+    ] {
+        if !v.is_finite() || v < 0.0 {
+            bail!("{name} must be a non-negative number of seconds, got {v}");
+        }
+    }
+    if args.splice.is_some() && !matches!(args.method, Method::Ekf6 | Method::Ekf15) {
+        bail!("--splice replaces EKF rows: use it with --method ekf6 or ekf15");
+    }
+    let tuning = tuning(args.filter_config.as_deref())?;
+    let bar = spinner("reading telemetry")?;
+    let data = read_telemetry(&args.data)?;
+    bar.set_message(format!("estimating ({})", args.method));
+    let run = estimate(&data.gyro, &data.stars, args.method, &tuning)
+        .with_context(|| format!("estimating with {}", args.method))?;
+    if let Some(c) = &run.convergence {
+        tracing::info!(
+            iterations = c.iterations,
+            rejected = c.rejected_steps,
+            cost = c.final_cost,
+            converged = c.converged,
+            "batch"
+        );
+        if !c.converged {
+            tracing::warn!("the batch did not converge; its rows are flagged NOT_CONVERGED");
+        }
+    }
+    let mut rows: Vec<ProductRow> = run
+        .estimates
+        .iter()
+        .map(|e| ProductRow {
+            estimate: *e,
+            source: Source::Ekf,
+        })
+        .collect();
+    if let Some(method) = args.splice {
+        bar.set_message(format!("splicing ({method})"));
+        let settings = SpliceSettings {
+            method,
+            pre_margin_s: args.pre_margin,
+            post_margin_s: args.post_margin,
+            gap_threshold_s: args.gap_threshold,
+            ..SpliceSettings::default()
+        };
+        let product = splice(&run.estimates, &data.gyro, &data.stars, &tuning, &settings);
+        for g in &product.gaps {
+            tracing::info!(
+                start_ns = g.gap.start.ns(),
+                end_ns = g.gap.end.ns(),
+                epochs = g.epochs,
+                consistent = g.consistent,
+                start_r = ?g.start_check.map(|c| c.r.amax()),
+                end_r = ?g.end_check.map(|c| c.r.amax()),
+                failure = ?g.failure,
+                "gap"
+            );
+        }
+        rows = product.rows;
+    }
+    bar.set_message("writing");
+    let out = args
+        .out
+        .unwrap_or_else(|| args.data.join(format!("attitude_{}.csv", args.method)));
+    let meta = FileMeta {
+        epoch: data.epoch.unwrap_or_default(),
+        time_system: "TAI".into(),
+        source: format!(
+            "padstream estimate --method {}{}",
+            args.method,
+            args.splice
+                .map(|m| format!(" --splice {m}"))
+                .unwrap_or_default()
+        ),
+        extra: Vec::new(),
+    };
+    write_product(&out, &rows, &meta)?;
+    bar.finish_and_clear();
+    tracing::info!(
+        rows = rows.len(),
+        gyro_epochs = run.merge.gyro_epochs,
+        star_updates = run.merge.star_updates,
+        star_blind = run.merge.star_blind,
+        out = %out.display(),
+        "product written"
+    );
+    Ok(())
+}
+
+/// Arguments of `padstream evaluate`.
+#[derive(Debug, clap::Args)]
+pub struct EvaluateArgs {
+    /// Telemetry directory with truth.csv (and starless.csv), as `padstream simulate` writes.
+    #[arg(long)]
+    data: PathBuf,
+    /// The product to evaluate (padstream-attitude/1), one or more.
+    #[arg(long, required = true, num_args = 1..)]
+    estimate: Vec<PathBuf>,
+}
+
+pub fn run_evaluate(args: EvaluateArgs) -> anyhow::Result<()> {
+    let data = read_telemetry(&args.data)?;
+    let Some(truth) = data.truth else {
+        bail!(
+            "{}: no truth.csv — evaluate compares against simulated truth",
+            args.data.display()
+        );
+    };
+    let gaps = data.starless.unwrap_or_default();
+    let mut all = Vec::new();
+    let mut gap_rows = Vec::new();
+    for path in &args.estimate {
+        let file = read_csv::<ProductRow>(path)?;
+        let est: Vec<_> = file.records.iter().map(|r| r.estimate).collect();
+        let label = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        all.push((label.clone(), metrics(&est, &truth, |_| true)));
+        if !gaps.is_empty() {
+            gap_rows.push((label, metrics(&est, &truth, |t| in_gaps(&gaps, t))));
+        }
+    }
+    println!("Attitude errors against truth, whole span (arcsec):");
+    print!("{}", format_table(&all));
+    if !gap_rows.is_empty() {
+        println!("\nStarless samples only ({} intervals):", gaps.len());
+        print!("{}", format_table(&gap_rows));
+    }
+    Ok(())
+}

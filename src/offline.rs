@@ -1,0 +1,473 @@
+//! The offline pipeline: estimate with a chosen method, detect starless intervals, splice.
+//!
+//! This is the same code the streaming services call; `padstream estimate` runs it in one
+//! process. The splice (algorithms.md §7; the dissertation's IN_EKF rows) keeps the EKF outside
+//! the starless intervals and puts a batch or smoother solution of a window around each
+//! interval inside it, checking at both ends that the two agree within their combined 1-sigma.
+
+use std::fmt;
+use std::str::FromStr;
+
+use nalgebra::Vector3;
+
+use crate::attitude::attitude_error;
+use crate::estimators::batch::{BatchSettings, ConvergenceReport, batch};
+use crate::estimators::ekf::{Observability, run_ekf};
+use crate::estimators::events::{MergeReport, merge};
+use crate::estimators::smoother::smooth;
+use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
+use crate::telemetry::{GyroSample, StarFrame};
+use crate::time::{MissionTime, NS_PER_S};
+
+/// An estimation method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Method {
+    /// 6-state EKF.
+    Ekf6,
+    /// 15-state EKF.
+    Ekf15,
+    /// 6-state batch least squares.
+    Batch6,
+    /// 15-state batch least squares.
+    Batch15,
+    /// 6-state RTS smoother.
+    Rts6,
+    /// 15-state RTS smoother.
+    Rts15,
+}
+
+impl Method {
+    /// Every method, in table order.
+    pub const ALL: [Method; 6] = [
+        Method::Ekf6,
+        Method::Ekf15,
+        Method::Batch6,
+        Method::Batch15,
+        Method::Rts6,
+        Method::Rts15,
+    ];
+
+    /// The lower-case name used on the command line and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Ekf6 => "ekf6",
+            Method::Ekf15 => "ekf15",
+            Method::Batch6 => "batch6",
+            Method::Batch15 => "batch15",
+            Method::Rts6 => "rts6",
+            Method::Rts15 => "rts15",
+        }
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                format!("unknown method `{s}` (expected ekf6, ekf15, batch6, batch15, rts6, rts15)")
+            })
+    }
+}
+
+/// What a method run produced.
+#[derive(Debug, Clone)]
+pub struct MethodRun {
+    /// One estimate per gyro epoch from the first valid star frame on.
+    pub estimates: Vec<Estimate>,
+    /// How the inputs were merged.
+    pub merge: MergeReport,
+    /// The batch's convergence (batch methods only).
+    pub convergence: Option<ConvergenceReport>,
+    /// Calibration observability at the end (15-state EKF and smoother only).
+    pub observability: Option<Observability>,
+}
+
+/// Runs `method` over the gyro samples and star frames (both in time order).
+pub fn estimate(
+    gyro: &[GyroSample],
+    stars: &[StarFrame],
+    method: Method,
+    tuning: &FilterTuning,
+) -> Result<MethodRun, EstimateError> {
+    let (events, merge) = merge(gyro, stars)?;
+    let mut run = MethodRun {
+        estimates: Vec::new(),
+        merge,
+        convergence: None,
+        observability: None,
+    };
+    match method {
+        Method::Ekf6 => run.estimates = run_ekf::<C6>(&events, *tuning)?.estimates,
+        Method::Ekf15 => {
+            let r = run_ekf::<C15>(&events, *tuning)?;
+            run.observability = Some(r.final_state.observability());
+            run.estimates = r.estimates;
+        }
+        Method::Batch6 | Method::Batch15 => {
+            let r = if method == Method::Batch6 {
+                batch::<C6, 6>(&events, tuning, &BatchSettings::default())?
+            } else {
+                batch::<C15, 15>(&events, tuning, &BatchSettings::default())?
+            };
+            run.convergence = Some(r.report);
+            run.estimates = r.estimates;
+        }
+        Method::Rts6 => run.estimates = smooth::<C6, 6>(&events, *tuning)?.estimates,
+        Method::Rts15 => run.estimates = smooth::<C15, 15>(&events, *tuning)?.estimates,
+    }
+    Ok(run)
+}
+
+/// A starless interval found in the star stream: no valid frame strictly between `start`
+/// and `end`, which are the last valid frame before and the first valid frame after (or the
+/// ends of the data).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DetectedGap {
+    /// The last valid frame before the interval (or the start of the gyro data).
+    pub start: MissionTime,
+    /// The first valid frame after the interval (or the end of the gyro data).
+    pub end: MissionTime,
+    /// Whether valid frames resumed before the end of the data.
+    pub closed: bool,
+}
+
+impl DetectedGap {
+    /// Whether `t` lies strictly inside the interval (the epochs the splice replaces).
+    pub fn contains(&self, t: MissionTime) -> bool {
+        self.start < t && t < self.end
+    }
+}
+
+/// Intervals longer than `threshold_ns` without a valid star frame, over the span of the gyro
+/// data `[data_start, data_end]`. Blind frames and dropouts count alike.
+pub fn detect_gaps(
+    stars: &[StarFrame],
+    data_start: MissionTime,
+    data_end: MissionTime,
+    threshold_ns: i64,
+) -> Vec<DetectedGap> {
+    let mut gaps = Vec::new();
+    let mut last = data_start;
+    for frame in stars.iter().filter(|f| f.status().is_valid()) {
+        if frame.time.ns() - last.ns() > threshold_ns {
+            gaps.push(DetectedGap {
+                start: last,
+                end: frame.time,
+                closed: true,
+            });
+        }
+        last = last.max(frame.time);
+    }
+    if data_end.ns() - last.ns() > threshold_ns {
+        gaps.push(DetectedGap {
+            start: last,
+            end: data_end,
+            closed: false,
+        });
+    }
+    gaps
+}
+
+/// Where a product row comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// The forward filter.
+    Ekf,
+    /// A splice over a starless interval, by this method.
+    Splice(Method),
+    /// Inside a starless interval whose splice failed its consistency check or did not run:
+    /// the EKF row, flagged.
+    Degraded,
+}
+
+impl fmt::Display for Source {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Source::Ekf => f.write_str("ekf"),
+            Source::Splice(m) => write!(f, "splice:{m}"),
+            Source::Degraded => f.write_str("degraded"),
+        }
+    }
+}
+
+/// One row of the attitude product.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProductRow {
+    /// The estimate.
+    pub estimate: Estimate,
+    /// Its source.
+    pub source: Source,
+}
+
+/// Splice settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpliceSettings {
+    /// The method inside the gaps.
+    pub method: Method,
+    /// Data used before each gap, s.
+    pub pre_margin_s: f64,
+    /// Data used after each gap, s.
+    pub post_margin_s: f64,
+    /// A gap is an interval without a valid star frame longer than this, s.
+    pub gap_threshold_s: f64,
+    /// Largest accepted |R| per axis at the ends (algorithms.md §7: 3).
+    pub max_consistency: f64,
+    /// Replace only when the ends are consistent (the product's rule). `false` replaces
+    /// regardless — the dissertation's IN_EKF rows, for evaluation — and still reports the
+    /// check.
+    pub require_consistency: bool,
+}
+
+impl Default for SpliceSettings {
+    fn default() -> Self {
+        SpliceSettings {
+            method: Method::Rts15,
+            pre_margin_s: 1500.0,
+            post_margin_s: 1500.0,
+            gap_threshold_s: 10.0,
+            max_consistency: 3.0,
+            require_consistency: true,
+        }
+    }
+}
+
+/// The end-consistency check at one end of a gap.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EndCheck {
+    /// The epoch compared (last epoch before / first epoch after the gap).
+    pub time: MissionTime,
+    /// Per axis, the splice − EKF attitude difference over the combined 1-sigma.
+    pub r: Vector3<f64>,
+}
+
+/// What the splice did over one gap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GapReport {
+    /// The interval.
+    pub gap: DetectedGap,
+    /// The window the method ran over.
+    pub window: (MissionTime, MissionTime),
+    /// Epochs replaced.
+    pub epochs: usize,
+    /// The check at the gap's start and end (`None` where there is no EKF or splice epoch).
+    pub start_check: Option<EndCheck>,
+    /// See `start_check`.
+    pub end_check: Option<EndCheck>,
+    /// Whether both checks passed (|R| ≤ max per axis) and a batch converged.
+    pub consistent: bool,
+    /// The batch's convergence (batch methods only).
+    pub convergence: Option<ConvergenceReport>,
+    /// Why the splice did not run, if it did not.
+    pub failure: Option<String>,
+}
+
+/// The EKF product with every starless interval spliced.
+#[derive(Debug, Clone)]
+pub struct SplicedProduct {
+    /// One row per EKF epoch, in time order.
+    pub rows: Vec<ProductRow>,
+    /// One report per gap.
+    pub gaps: Vec<GapReport>,
+}
+
+fn window_slices<'a>(
+    gyro: &'a [GyroSample],
+    stars: &'a [StarFrame],
+    from: MissionTime,
+    to: MissionTime,
+) -> (&'a [GyroSample], &'a [StarFrame]) {
+    let g0 = gyro.partition_point(|g| g.time < from);
+    let g1 = gyro.partition_point(|g| g.time <= to);
+    let s0 = stars.partition_point(|s| s.time < from);
+    let s1 = stars.partition_point(|s| s.time <= to);
+    (&gyro[g0..g1], &stars[s0..s1])
+}
+
+fn end_check(ekf: &[Estimate], splice: &[Estimate], t: MissionTime) -> Option<EndCheck> {
+    let e = ekf.binary_search_by_key(&t, |x| x.time).ok()?;
+    let s = splice.binary_search_by_key(&t, |x| x.time).ok()?;
+    let (e, s) = (&ekf[e], &splice[s]);
+    let d = attitude_error(&e.attitude, &s.attitude);
+    let sigma = (e.attitude_sigma.component_mul(&e.attitude_sigma)
+        + s.attitude_sigma.component_mul(&s.attitude_sigma))
+    .map(f64::sqrt);
+    Some(EndCheck {
+        time: t,
+        r: d.component_div(&sigma),
+    })
+}
+
+/// Splices `settings.method` into the EKF estimates `ekf` over every starless interval of the
+/// data. Rows keep the EKF's epochs; rows strictly inside a gap come from the splice
+/// (or are marked degraded if the splice failed its check).
+pub fn splice(
+    ekf: &[Estimate],
+    gyro: &[GyroSample],
+    stars: &[StarFrame],
+    tuning: &FilterTuning,
+    settings: &SpliceSettings,
+) -> SplicedProduct {
+    let (Some(first), Some(last)) = (gyro.first(), gyro.last()) else {
+        return SplicedProduct {
+            rows: Vec::new(),
+            gaps: Vec::new(),
+        };
+    };
+    let threshold = (settings.gap_threshold_s * NS_PER_S as f64) as i64;
+    let gaps = detect_gaps(stars, first.time, last.time, threshold);
+    let mut rows: Vec<ProductRow> = ekf
+        .iter()
+        .map(|e| ProductRow {
+            estimate: *e,
+            source: Source::Ekf,
+        })
+        .collect();
+    let mut reports = Vec::new();
+    for gap in gaps {
+        let from = MissionTime(gap.start.ns() - (settings.pre_margin_s * 1e9) as i64);
+        let to = MissionTime(gap.end.ns() + (settings.post_margin_s * 1e9) as i64);
+        let (g, s) = window_slices(gyro, stars, from, to);
+        let mut report = GapReport {
+            gap,
+            window: (from.max(first.time), to.min(last.time)),
+            epochs: 0,
+            start_check: None,
+            end_check: None,
+            consistent: false,
+            convergence: None,
+            failure: None,
+        };
+        let inside = |t: MissionTime| gap.contains(t);
+        match estimate(g, s, settings.method, tuning) {
+            Err(e) => report.failure = Some(e.to_string()),
+            Ok(run) => {
+                report.convergence = run.convergence.clone();
+                report.start_check = end_check(ekf, &run.estimates, gap.start);
+                report.end_check = if gap.closed {
+                    end_check(ekf, &run.estimates, gap.end)
+                } else {
+                    None
+                };
+                let within = |c: &Option<EndCheck>| {
+                    c.is_some_and(|c| c.r.amax() <= settings.max_consistency)
+                };
+                let converged = run.convergence.as_ref().is_none_or(|c| c.converged);
+                report.consistent = within(&report.start_check)
+                    && (!gap.closed || within(&report.end_check))
+                    && converged;
+                let mut j = 0;
+                for row in rows.iter_mut().filter(|r| inside(r.estimate.time)) {
+                    while j < run.estimates.len() && run.estimates[j].time < row.estimate.time {
+                        j += 1;
+                    }
+                    report.epochs += 1;
+                    match run.estimates.get(j) {
+                        Some(e)
+                            if e.time == row.estimate.time
+                                && (report.consistent || !settings.require_consistency) =>
+                        {
+                            *row = ProductRow {
+                                estimate: *e,
+                                source: Source::Splice(settings.method),
+                            };
+                        }
+                        _ => row.source = Source::Degraded,
+                    }
+                }
+            }
+        }
+        if report.failure.is_some() {
+            for row in rows.iter_mut().filter(|r| inside(r.estimate.time)) {
+                row.source = Source::Degraded;
+                report.epochs += 1;
+            }
+        }
+        reports.push(report);
+    }
+    SplicedProduct {
+        rows,
+        gaps: reports,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::attitude::Quat;
+    use crate::telemetry::{StarMeasurement, StarReading};
+    use padstream_messages::StarStatus;
+
+    fn frame(t_s: i64, valid: bool) -> StarFrame {
+        StarFrame {
+            time: MissionTime(t_s * NS_PER_S),
+            seq: t_s as u64,
+            reading: if valid {
+                StarReading::Valid(StarMeasurement {
+                    attitude: Quat::identity(),
+                    sigma_rad: Vector3::repeat(1e-5),
+                })
+            } else {
+                StarReading::Blind(StarStatus::Moon)
+            },
+        }
+    }
+
+    #[test]
+    fn gaps_are_found_from_blind_frames_and_dropouts() {
+        // Valid 0..=20, blind 21..=40, valid 41..=60, nothing from 61 (dropout to the end 100).
+        let stars: Vec<StarFrame> = (0..=60)
+            .map(|t| frame(t, !(21..=40).contains(&t)))
+            .collect();
+        let gaps = detect_gaps(
+            &stars,
+            MissionTime(0),
+            MissionTime(100 * NS_PER_S),
+            10 * NS_PER_S,
+        );
+        assert_eq!(
+            gaps,
+            vec![
+                DetectedGap {
+                    start: MissionTime(20 * NS_PER_S),
+                    end: MissionTime(41 * NS_PER_S),
+                    closed: true
+                },
+                DetectedGap {
+                    start: MissionTime(60 * NS_PER_S),
+                    end: MissionTime(100 * NS_PER_S),
+                    closed: false
+                },
+            ]
+        );
+        // A hole shorter than the threshold is no gap.
+        let short: Vec<StarFrame> = (0..=60)
+            .map(|t| frame(t, !(21..=25).contains(&t)))
+            .collect();
+        assert!(
+            detect_gaps(
+                &short,
+                MissionTime(0),
+                MissionTime(60 * NS_PER_S),
+                10 * NS_PER_S
+            )
+            .is_empty()
+        );
+    }
+
+    #[test]
+    fn method_names_round_trip() {
+        for m in Method::ALL {
+            assert_eq!(m.name().parse::<Method>(), Ok(m));
+        }
+        assert!("kalman".parse::<Method>().is_err());
+    }
+}
