@@ -13,8 +13,8 @@ use nalgebra::Vector3;
 use crate::attitude::attitude_error;
 use crate::estimators::batch::{BatchSettings, ConvergenceReport, batch};
 use crate::estimators::ekf::{Observability, run_ekf};
-use crate::estimators::events::{MergeReport, merge};
-use crate::estimators::smoother::smooth;
+use crate::estimators::events::{Event, MergeReport, merge};
+use crate::estimators::smoother::{smooth, smooth_from};
 use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
 use crate::telemetry::{GyroSample, StarFrame};
 use crate::time::{MissionTime, NS_PER_S};
@@ -279,17 +279,66 @@ pub struct SplicedProduct {
     pub gaps: Vec<GapReport>,
 }
 
-fn window_slices<'a>(
-    gyro: &'a [GyroSample],
-    stars: &'a [StarFrame],
-    from: MissionTime,
-    to: MissionTime,
-) -> (&'a [GyroSample], &'a [StarFrame]) {
-    let g0 = gyro.partition_point(|g| g.time < from);
-    let g1 = gyro.partition_point(|g| g.time <= to);
-    let s0 = stars.partition_point(|s| s.time < from);
-    let s1 = stars.partition_point(|s| s.time <= to);
-    (&gyro[g0..g1], &stars[s0..s1])
+/// The time of an epoch event (record or star); propagation pieces have none.
+fn epoch_time(e: &Event) -> Option<MissionTime> {
+    match e {
+        Event::Record { time, .. } | Event::Star { time, .. } => Some(*time),
+        Event::Propagate { .. } => None,
+    }
+}
+
+/// Indices `[i0, i1)` of the events of the window `[from, to]`: from the first epoch event at
+/// or after `from` to the first epoch event after `to`.
+fn window(events: &[Event], from: MissionTime, to: MissionTime) -> (usize, usize) {
+    let i0 = events
+        .iter()
+        .position(|e| epoch_time(e).is_some_and(|t| t >= from))
+        .unwrap_or(events.len());
+    let i1 = events[i0..]
+        .iter()
+        .position(|e| epoch_time(e).is_some_and(|t| t > to))
+        .map_or(events.len(), |p| i0 + p);
+    (i0, i1)
+}
+
+/// Runs `method` over a window of events; smoothers start from the EKF state at the window's
+/// start (when the EKF was running by then), batches from their own prior.
+fn run_window(
+    events: &[Event],
+    (i0, i1): (usize, usize),
+    method: Method,
+    tuning: &FilterTuning,
+) -> Result<MethodRun, EstimateError> {
+    let w = &events[i0..i1];
+    let mut run = MethodRun {
+        estimates: Vec::new(),
+        merge: MergeReport::default(),
+        convergence: None,
+        observability: None,
+    };
+    let before = &events[..i0];
+    match method {
+        Method::Rts6 => {
+            let init = run_ekf::<C6>(before, *tuning).ok().map(|r| r.final_state);
+            run.estimates = smooth_from::<C6, 6>(init, w, *tuning)?.estimates;
+        }
+        Method::Rts15 => {
+            let init = run_ekf::<C15>(before, *tuning).ok().map(|r| r.final_state);
+            run.estimates = smooth_from::<C15, 15>(init, w, *tuning)?.estimates;
+        }
+        Method::Batch6 | Method::Batch15 => {
+            let r = if method == Method::Batch6 {
+                batch::<C6, 6>(w, tuning, &BatchSettings::default())?
+            } else {
+                batch::<C15, 15>(w, tuning, &BatchSettings::default())?
+            };
+            run.convergence = Some(r.report);
+            run.estimates = r.estimates;
+        }
+        Method::Ekf6 => run.estimates = run_ekf::<C6>(w, *tuning)?.estimates,
+        Method::Ekf15 => run.estimates = run_ekf::<C15>(w, *tuning)?.estimates,
+    }
+    Ok(run)
 }
 
 fn end_check(ekf: &[Estimate], splice: &[Estimate], t: MissionTime) -> Option<EndCheck> {
@@ -324,6 +373,34 @@ pub fn splice(
     };
     let threshold = (settings.gap_threshold_s * NS_PER_S as f64) as i64;
     let gaps = detect_gaps(stars, first.time, last.time, threshold);
+    let events = match merge(gyro, stars) {
+        Ok((events, _)) => events,
+        Err(e) => {
+            let failure = Some(e.to_string());
+            return SplicedProduct {
+                rows: ekf
+                    .iter()
+                    .map(|e| ProductRow {
+                        estimate: *e,
+                        source: Source::Degraded,
+                    })
+                    .collect(),
+                gaps: gaps
+                    .into_iter()
+                    .map(|gap| GapReport {
+                        gap,
+                        window: (gap.start, gap.end),
+                        epochs: 0,
+                        start_check: None,
+                        end_check: None,
+                        consistent: false,
+                        convergence: None,
+                        failure: failure.clone(),
+                    })
+                    .collect(),
+            };
+        }
+    };
     let mut rows: Vec<ProductRow> = ekf
         .iter()
         .map(|e| ProductRow {
@@ -335,7 +412,6 @@ pub fn splice(
     for gap in gaps {
         let from = MissionTime(gap.start.ns() - (settings.pre_margin_s * 1e9) as i64);
         let to = MissionTime(gap.end.ns() + (settings.post_margin_s * 1e9) as i64);
-        let (g, s) = window_slices(gyro, stars, from, to);
         let mut report = GapReport {
             gap,
             window: (from.max(first.time), to.min(last.time)),
@@ -347,7 +423,7 @@ pub fn splice(
             failure: None,
         };
         let inside = |t: MissionTime| gap.contains(t);
-        match estimate(g, s, settings.method, tuning) {
+        match run_window(&events, window(&events, from, to), settings.method, tuning) {
             Err(e) => report.failure = Some(e.to_string()),
             Ok(run) => {
                 report.convergence = run.convergence.clone();

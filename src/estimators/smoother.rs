@@ -96,6 +96,8 @@ impl<const C: usize, const N: usize> Smoothed<C, N> {
 struct Checkpoint<const C: usize> {
     /// Index of the first event after the update.
     next_event: usize,
+    /// Whether a star update made it (false for a given initial state).
+    updated: bool,
     filter: Ekf<C>,
 }
 
@@ -116,10 +118,28 @@ pub fn smooth<const C: usize, const N: usize>(
     events: &[Event],
     tuning: FilterTuning,
 ) -> Result<SmootherRun, EstimateError> {
+    smooth_from::<C, N>(None, events, tuning)
+}
+
+/// As [`smooth`], but the forward pass starts from `initial` (the EKF's state at the time of
+/// the first event) instead of initialising at the first valid star frame: a smoother over a
+/// window then inherits the calibration the filter learnt before it.
+pub fn smooth_from<const C: usize, const N: usize>(
+    initial: Option<Ekf<C>>,
+    events: &[Event],
+    tuning: FilterTuning,
+) -> Result<SmootherRun, EstimateError> {
     assert_eq!(N, 3 + C, "smooth::<C, N> needs N = 3 + C");
     // Forward pass: keep a checkpoint after every update.
-    let mut filter: Option<Ekf<C>> = None;
     let mut checkpoints: Vec<Checkpoint<C>> = Vec::new();
+    if let Some(f) = &initial {
+        checkpoints.push(Checkpoint {
+            next_event: 0,
+            updated: false,
+            filter: f.clone(),
+        });
+    }
+    let mut filter = initial;
     for (i, event) in events.iter().enumerate() {
         match event {
             Event::Star { time, measurement } => {
@@ -132,6 +152,7 @@ pub fn smooth<const C: usize, const N: usize>(
                 if let Some(f) = &filter {
                     checkpoints.push(Checkpoint {
                         next_event: i + 1,
+                        updated: true,
                         filter: f.clone(),
                     });
                 }
@@ -162,7 +183,11 @@ pub fn smooth<const C: usize, const N: usize>(
         let mut steps: Vec<Transition<C>> = Vec::new();
         let mut records: Vec<(usize, MissionTime, u32)> = Vec::new();
         // The update that created this checkpoint flags the record at its epoch.
-        let mut record_flags = flags::STAR_UPDATE;
+        let mut record_flags = if checkpoints[j].updated {
+            flags::STAR_UPDATE
+        } else {
+            0
+        };
         for event in &events[start..end] {
             match event {
                 Event::Record { time, coasted } => {
