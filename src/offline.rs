@@ -221,6 +221,10 @@ pub struct SpliceSettings {
     pub gap_threshold_s: f64,
     /// Largest accepted |R| per axis at the ends (algorithms.md §7: 3).
     pub max_consistency: f64,
+    /// After a gap the EKF needs a while to re-converge (yaw, measured at 19 arcsec, longest):
+    /// the splice keeps replacing rows after the gap until every axis' EKF 1-sigma is back
+    /// within this factor of its value at the gap's start (at most `post_margin_s`).
+    pub settle_factor: f64,
     /// Replace only when the ends are consistent (the product's rule). `false` replaces
     /// regardless — the dissertation's IN_EKF rows, for evaluation — and still reports the
     /// check.
@@ -235,6 +239,7 @@ impl Default for SpliceSettings {
             post_margin_s: 1500.0,
             gap_threshold_s: 10.0,
             max_consistency: 3.0,
+            settle_factor: 1.5,
             require_consistency: true,
         }
     }
@@ -258,6 +263,10 @@ pub struct GapReport {
     pub window: (MissionTime, MissionTime),
     /// Epochs replaced.
     pub epochs: usize,
+    /// Rows strictly between the gap's start and this epoch are replaced: the gap's end, or
+    /// later while the EKF is still re-converging after it (see
+    /// [`SpliceSettings::settle_factor`]).
+    pub replaced_until: MissionTime,
     /// The check at the gap's start and end (`None` where there is no EKF or splice epoch).
     pub start_check: Option<EndCheck>,
     /// See `start_check`.
@@ -341,6 +350,25 @@ fn run_window(
     Ok(run)
 }
 
+/// The first EKF epoch at or after the gap's end at which the EKF has re-converged (see
+/// [`SpliceSettings::settle_factor`]); the gap's end for an open gap or without EKF rows.
+fn settled(ekf: &[Estimate], gap: &DetectedGap, settings: &SpliceSettings) -> MissionTime {
+    let Ok(i) = ekf.binary_search_by_key(&gap.start, |e| e.time) else {
+        return gap.end;
+    };
+    if !gap.closed {
+        return gap.end;
+    }
+    let limit = ekf[i].attitude_sigma * settings.settle_factor;
+    let latest = MissionTime(gap.end.ns() + (settings.post_margin_s * 1e9) as i64);
+    ekf[i..]
+        .iter()
+        .skip_while(|e| e.time < gap.end)
+        .take_while(|e| e.time <= latest)
+        .find(|e| (0..3).all(|k| e.attitude_sigma[k] <= limit[k]))
+        .map_or(gap.end, |e| e.time)
+}
+
 fn end_check(ekf: &[Estimate], splice: &[Estimate], t: MissionTime) -> Option<EndCheck> {
     let e = ekf.binary_search_by_key(&t, |x| x.time).ok()?;
     let s = splice.binary_search_by_key(&t, |x| x.time).ok()?;
@@ -391,6 +419,7 @@ pub fn splice(
                         gap,
                         window: (gap.start, gap.end),
                         epochs: 0,
+                        replaced_until: gap.end,
                         start_check: None,
                         end_check: None,
                         consistent: false,
@@ -416,20 +445,23 @@ pub fn splice(
             gap,
             window: (from.max(first.time), to.min(last.time)),
             epochs: 0,
+            replaced_until: gap.end,
             start_check: None,
             end_check: None,
             consistent: false,
             convergence: None,
             failure: None,
         };
-        let inside = |t: MissionTime| gap.contains(t);
+        let resume = settled(ekf, &gap, settings);
+        report.replaced_until = resume;
+        let inside = |t: MissionTime| gap.start < t && t < resume;
         match run_window(&events, window(&events, from, to), settings.method, tuning) {
             Err(e) => report.failure = Some(e.to_string()),
             Ok(run) => {
                 report.convergence = run.convergence.clone();
                 report.start_check = end_check(ekf, &run.estimates, gap.start);
                 report.end_check = if gap.closed {
-                    end_check(ekf, &run.estimates, gap.end)
+                    end_check(ekf, &run.estimates, resume)
                 } else {
                     None
                 };

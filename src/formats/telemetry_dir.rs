@@ -167,6 +167,18 @@ pub struct TelemetryData {
     pub starless: Option<Vec<StarlessInterval>>,
     /// The gyro file's `epoch` header.
     pub epoch: Option<String>,
+    /// The true scale factors and misalignments (`truth.csv` header), `[k(3), m(6)]`.
+    pub true_calibration: Option<[f64; 9]>,
+}
+
+/// `a b c ...` of a header value as exactly `N` numbers.
+fn numbers<const N: usize>(text: &str) -> Option<[f64; N]> {
+    let v: Vec<f64> = text
+        .split_whitespace()
+        .map(str::parse)
+        .collect::<Result<_, _>>()
+        .ok()?;
+    v.try_into().ok()
 }
 
 /// Reads `gyro.csv` and `star.csv` from `dir`, and `truth.csv`/`starless.csv` if they exist.
@@ -174,9 +186,20 @@ pub fn read_telemetry(dir: &Path) -> Result<TelemetryData, ReadError> {
     let gyro = read_csv::<GyroSample>(&dir.join(GYRO_FILE))?;
     let stars = read_csv::<StarFrame>(&dir.join(STAR_FILE))?;
     let optional = |name: &str| dir.join(name).exists().then(|| dir.join(name));
-    let truth = match optional(TRUTH_FILE) {
-        Some(p) => Some(read_csv::<TruthSample>(&p)?.records),
-        None => None,
+    let (truth, true_calibration) = match optional(TRUTH_FILE) {
+        Some(p) => {
+            let file = read_csv::<TruthSample>(&p)?;
+            let k = file.meta("scale_factor").and_then(numbers::<3>);
+            let m = file.meta("misalignment").and_then(numbers::<6>);
+            let calibration = k.zip(m).map(|(k, m)| {
+                let mut all = [0.0; 9];
+                all[..3].copy_from_slice(&k);
+                all[3..].copy_from_slice(&m);
+                all
+            });
+            (Some(file.records), calibration)
+        }
+        None => (None, None),
     };
     let starless = match optional(STARLESS_FILE) {
         Some(p) => Some(read_csv::<StarlessInterval>(&p)?.records),
@@ -188,6 +211,7 @@ pub fn read_telemetry(dir: &Path) -> Result<TelemetryData, ReadError> {
         stars: stars.records,
         truth,
         starless,
+        true_calibration,
     })
 }
 

@@ -194,3 +194,51 @@ pub fn run_evaluate(args: EvaluateArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// Arguments of `padstream plot`.
+#[derive(Debug, clap::Args)]
+pub struct PlotArgs {
+    /// Telemetry directory with truth.csv (and starless.csv).
+    #[arg(long)]
+    data: PathBuf,
+    /// The product to plot (padstream-attitude/1).
+    #[arg(long)]
+    estimate: PathBuf,
+    /// Output directory for <name>_errors.png and <name>_calibration.png (default: DATA).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+pub fn run_plot(args: PlotArgs) -> anyhow::Result<()> {
+    let data = read_telemetry(&args.data)?;
+    let Some(truth) = data.truth else {
+        bail!(
+            "{}: no truth.csv — plots compare against simulated truth",
+            args.data.display()
+        );
+    };
+    let rows = read_csv::<ProductRow>(&args.estimate)?.records;
+    let est: Vec<_> = rows.iter().map(|r| r.estimate).collect();
+    let name = args
+        .estimate
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "estimate".into());
+    let out = args.out.unwrap_or_else(|| args.data.clone());
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let errors_png = out.join(format!("{name}_errors.png"));
+    let gaps = data.starless.unwrap_or_default();
+    padstream::plot::attitude_errors(&errors_png, &name, &est, &truth, &gaps)?;
+    tracing::info!(file = %errors_png.display(), "attitude errors plotted");
+    if let Some(c) = data.true_calibration {
+        let calibration = padstream::gyro_model::GyroCalibration {
+            bias: nalgebra::Vector3::zeros(),
+            scale_factor: nalgebra::Vector3::new(c[0], c[1], c[2]),
+            misalignment: [c[3], c[4], c[5], c[6], c[7], c[8]],
+        };
+        let png = out.join(format!("{name}_calibration.png"));
+        padstream::plot::calibration(&png, &name, &est, &calibration)?;
+        tracing::info!(file = %png.display(), "calibration plotted");
+    }
+    Ok(())
+}

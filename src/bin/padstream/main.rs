@@ -2,6 +2,7 @@
 
 mod estimate;
 mod simulate;
+mod tables;
 
 use std::process::ExitCode;
 
@@ -23,6 +24,10 @@ enum Command {
     Estimate(estimate::EstimateArgs),
     /// Compare attitude products against the simulated truth (the dissertation's metrics).
     Evaluate(estimate::EvaluateArgs),
+    /// Plot attitude errors (±1σ/±3σ, starless shaded) and calibration against truth (PNG).
+    Plot(estimate::PlotArgs),
+    /// Recompute the dissertation's simulated-data tables 6.2, 6.4, 6.5, 6.9–6.12.
+    Tables(tables::Args),
 }
 
 fn main() -> ExitCode {
@@ -38,6 +43,8 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(args),
         Command::Estimate(args) => estimate::run_estimate(args),
         Command::Evaluate(args) => estimate::run_evaluate(args),
+        Command::Tables(args) => tables::run(args),
+        Command::Plot(args) => estimate::run_plot(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
