@@ -2,12 +2,15 @@
 //!
 //! `ekf15_propagate` and `ekf15_update` time one 15-state step (a 0.1 s propagation; a star
 //! update); `ekf15_one_day` runs the 15-state EKF over the merged events of the one-day
-//! scenario (864 000 gyro samples, ~86 000 star frames); `ekf6_one_day` the same for 6 states.
+//! scenario (864 000 gyro samples, ~86 000 star frames); `ekf6_one_day` the same for 6 states;
+//! `rts15_one_orbit` and `batch15_one_orbit` the smoother and the batch over its first orbit.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
+use padstream::estimators::batch::{BatchSettings, batch};
 use padstream::estimators::ekf::{Ekf, run_ekf};
 use padstream::estimators::events::merge;
+use padstream::estimators::smoother::smooth;
 use padstream::estimators::{C6, C15, FilterTuning};
 use padstream::scenario::Scenario;
 use padstream::sim::Simulation;
@@ -47,6 +50,19 @@ fn bench(c: &mut Criterion) {
     });
     group.bench_function("merge_one_day", |b| {
         b.iter(|| merge(&data.gyro, &data.stars).map(|(e, _)| e.len()))
+    });
+    // One orbit (5800 s) of the same data for the smoother and the batch.
+    let orbit = &events[..events
+        .iter()
+        .position(|e| matches!(e, padstream::estimators::events::Event::Record { time, .. } if time.ns() >= 5_800_000_000_000))
+        .unwrap_or(events.len())];
+    group.bench_function("rts15_one_orbit", |b| {
+        b.iter(|| smooth::<C15, 15>(orbit, tuning).map(|r| r.estimates.len()))
+    });
+    group.bench_function("batch15_one_orbit", |b| {
+        b.iter(|| {
+            batch::<C15, 15>(orbit, &tuning, &BatchSettings::default()).map(|r| r.estimates.len())
+        })
     });
     group.finish();
 }

@@ -253,3 +253,28 @@ fn rtw_scan_hrg_calibration_reaches_the_filter_target() {
         }
     }
 }
+
+#[test]
+fn tables_cover_every_suite_with_numbers() {
+    let text =
+        padstream::tables::dissertation_tables("launch/scenarios".as_ref(), None, 2, &|_| {})
+            .unwrap();
+    for table in ["6.2", "6.4", "6.5", "6.9", "6.10", "6.11", "6.12"] {
+        assert!(
+            text.contains(&format!("### Table {table}")),
+            "Table {table} missing"
+        );
+    }
+    assert!(!text.contains("NaN"), "a cell is empty:\n{text}");
+    // Our EKF15 row of Table 6.2 is the nominal result: pointing below 0.6 arcsec.
+    let row = text
+        .lines()
+        .find(|l| l.starts_with("| EKF15 (diss.)"))
+        .unwrap();
+    let ours: f64 = row
+        .split('|')
+        .filter_map(|c| c.trim().parse::<f64>().ok())
+        .nth(7)
+        .unwrap();
+    assert!(ours < 0.6, "{row}");
+}

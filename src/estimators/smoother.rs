@@ -2,13 +2,14 @@
 //! (algorithms.md §6). It uses the stars on both sides of a starless interval and keeps the
 //! process noise, so inside a gap it beats both the forward EKF and the batch.
 //!
-//! Storage: the forward pass keeps one checkpoint (the whole filter, ≈ 1.7 kB for 15 states,
-//! ≈ 0.3 kB for 6) after every star update. The backward pass re-propagates one checkpoint
-//! interval at a time from its checkpoint, which reproduces the forward pass bit for bit, and
-//! keeps that interval's per-step states (≈ 1.7 kB per gyro step for 15 states). With 1 Hz
-//! stars and 10 Hz gyro that is ≈ 6 MB per hour of data for 15 states (≈ 1.2 MB for 6), plus
-//! the merged events (≈ 80 B per gyro sample, ≈ 3 MB per hour) and the longest starless
-//! interval's steps (≈ 13 MB for 800 s) — a multi-orbit window fits in tens of MB.
+//! Storage (15 states; sizes pinned by a test): the forward pass keeps one checkpoint (the whole
+//! filter, ≤ 1.9 kB) after every star update — 6.8 MB per hour of 1 Hz stars. The backward pass
+//! re-propagates one checkpoint interval at a time from its checkpoint, which reproduces the
+//! forward pass bit for bit, and holds that interval's per-step states (≤ 2.1 kB per gyro step
+//! with its transition): 21 kB between two 1 Hz frames, 17 MB across an 800 s starless
+//! interval. The merged events (≤ 80 B each, ~21 per second) add 6 MB per hour and the output
+//! (≤ 272 B per estimate) 9.8 MB per hour. A 3-orbit (4.8 h) window thus needs ≈ 110 MB plus
+//! its longest gap; the 6-state smoother about a third of that.
 
 use nalgebra::{SMatrix, SVector};
 
@@ -265,6 +266,15 @@ pub fn smooth_from<const C: usize, const N: usize>(
 mod tests {
     use super::*;
     use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+
+    #[test]
+    fn storage_sizes_stay_as_documented() {
+        use std::mem::size_of;
+        assert!(size_of::<Ekf<12>>() <= 1900, "{}", size_of::<Ekf<12>>());
+        assert!(size_of::<State<12>>() + size_of::<Transition<12>>() <= 2100);
+        assert!(size_of::<Event>() <= 80, "{}", size_of::<Event>());
+        assert!(size_of::<Estimate>() <= 272, "{}", size_of::<Estimate>());
+    }
 
     /// A 2-state constant-velocity model observed in position: the forward Kalman filter plus
     /// `rts_step` must give the posterior of all states given all data, which for a linear
