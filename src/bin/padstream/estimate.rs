@@ -91,6 +91,29 @@ pub fn run_estimate(args: EstimateArgs) -> anyhow::Result<()> {
             tracing::warn!("the batch did not converge; its rows are flagged NOT_CONVERGED");
         }
     }
+    if let Some(obs) = &run.observability {
+        const NAMES: [&str; 9] = ["kx", "ky", "kz", "mxy", "mxz", "myx", "myz", "mzx", "mzy"];
+        let excited: Vec<&str> = (0..9)
+            .filter(|&i| obs.excited(i))
+            .map(|i| NAMES[i])
+            .collect();
+        let unobserved: Vec<&str> = (0..9)
+            .filter(|&i| !obs.excited(i))
+            .map(|i| NAMES[i])
+            .collect();
+        tracing::info!(
+            ?excited,
+            ?unobserved,
+            "calibration observability (σ/σ0 < 0.1)"
+        );
+        if !unobserved.is_empty() {
+            tracing::warn!(
+                ?unobserved,
+                "these calibration states were not excited (no rotation-axis change): their \
+                 estimates are not separable from the bias"
+            );
+        }
+    }
     let mut rows: Vec<ProductRow> = run
         .estimates
         .iter()
@@ -161,6 +184,12 @@ pub struct EvaluateArgs {
     /// The product to evaluate (padstream-attitude/1), one or more.
     #[arg(long, required = true, num_args = 1..)]
     estimate: Vec<PathBuf>,
+    /// Evaluate from this mission time on, s.
+    #[arg(long)]
+    from: Option<f64>,
+    /// Evaluate up to this mission time, s.
+    #[arg(long)]
+    to: Option<f64>,
 }
 
 pub fn run_evaluate(args: EvaluateArgs) -> anyhow::Result<()> {
@@ -172,6 +201,12 @@ pub fn run_evaluate(args: EvaluateArgs) -> anyhow::Result<()> {
         );
     };
     let gaps = data.starless.unwrap_or_default();
+    let from = args.from.unwrap_or(f64::NEG_INFINITY);
+    let to = args.to.unwrap_or(f64::INFINITY);
+    if from.is_nan() || to.is_nan() || from > to {
+        bail!("--from must not exceed --to");
+    }
+    let in_window = |t: padstream::time::MissionTime| (from..=to).contains(&t.as_secs_f64());
     let mut all = Vec::new();
     let mut gap_rows = Vec::new();
     for path in &args.estimate {
@@ -181,12 +216,19 @@ pub fn run_evaluate(args: EvaluateArgs) -> anyhow::Result<()> {
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
-        all.push((label.clone(), metrics(&est, &truth, |_| true)));
+        all.push((label.clone(), metrics(&est, &truth, in_window)));
         if !gaps.is_empty() {
-            gap_rows.push((label, metrics(&est, &truth, |t| in_gaps(&gaps, t))));
+            gap_rows.push((
+                label,
+                metrics(&est, &truth, |t| in_window(t) && in_gaps(&gaps, t)),
+            ));
         }
     }
-    println!("Attitude errors against truth, whole span (arcsec):");
+    let span = match (args.from, args.to) {
+        (None, None) => "whole span".to_string(),
+        _ => format!("{from} s to {to} s"),
+    };
+    println!("Attitude errors against truth, {span} (arcsec):");
     print!("{}", format_table(&all));
     if !gap_rows.is_empty() {
         println!("\nStarless samples only ({} intervals):", gaps.len());
