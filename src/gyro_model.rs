@@ -123,6 +123,22 @@ impl GyroCalibration {
     }
 }
 
+/// The nine calibration terms of a 3×3 matrix `M`, in the order of the scenario files and
+/// reports: `[kx, ky, kz, mxy, mxz, myx, myz, mzx, mzy]`.
+pub fn calibration_terms(m: &Matrix3<f64>) -> [f64; 9] {
+    [
+        m[(0, 0)],
+        m[(1, 1)],
+        m[(2, 2)],
+        m[(0, 1)],
+        m[(0, 2)],
+        m[(1, 0)],
+        m[(1, 2)],
+        m[(2, 0)],
+        m[(2, 1)],
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

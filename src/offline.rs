@@ -279,6 +279,23 @@ pub struct GapReport {
     pub failure: Option<String>,
 }
 
+impl GapReport {
+    /// The report of a gap before anything ran.
+    fn new(gap: DetectedGap, window: (MissionTime, MissionTime)) -> Self {
+        GapReport {
+            gap,
+            window,
+            epochs: 0,
+            replaced_until: gap.end,
+            start_check: None,
+            end_check: None,
+            consistent: false,
+            convergence: None,
+            failure: None,
+        }
+    }
+}
+
 /// The EKF product with every starless interval spliced.
 #[derive(Debug, Clone)]
 pub struct SplicedProduct {
@@ -416,15 +433,8 @@ pub fn splice(
                 gaps: gaps
                     .into_iter()
                     .map(|gap| GapReport {
-                        gap,
-                        window: (gap.start, gap.end),
-                        epochs: 0,
-                        replaced_until: gap.end,
-                        start_check: None,
-                        end_check: None,
-                        consistent: false,
-                        convergence: None,
                         failure: failure.clone(),
+                        ..GapReport::new(gap, (gap.start, gap.end))
                     })
                     .collect(),
             };
@@ -441,17 +451,7 @@ pub fn splice(
     for gap in gaps {
         let from = MissionTime(gap.start.ns() - (settings.pre_margin_s * 1e9) as i64);
         let to = MissionTime(gap.end.ns() + (settings.post_margin_s * 1e9) as i64);
-        let mut report = GapReport {
-            gap,
-            window: (from.max(first.time), to.min(last.time)),
-            epochs: 0,
-            replaced_until: gap.end,
-            start_check: None,
-            end_check: None,
-            consistent: false,
-            convergence: None,
-            failure: None,
-        };
+        let mut report = GapReport::new(gap, (from.max(first.time), to.min(last.time)));
         let resume = settled(ekf, &gap, settings);
         report.replaced_until = resume;
         let inside = |t: MissionTime| gap.start < t && t < resume;

@@ -8,11 +8,12 @@ use std::path::Path;
 use std::sync::Once;
 
 use nalgebra::Matrix3;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
 use crate::estimators::Estimate;
-use crate::gyro_model::GyroCalibration;
+use crate::gyro_model::{GyroCalibration, calibration_terms};
 use crate::metrics::errors;
 use crate::telemetry::{StarlessInterval, TruthSample};
 use crate::units::ARCSEC;
@@ -54,6 +55,41 @@ fn draw_err(file: &Path) -> impl Fn(String) -> PlotError + '_ {
         file: file.display().to_string(),
         reason,
     }
+}
+
+type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+type DrawResult<T> =
+    Result<T, DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>>;
+
+/// One panel: mission time on x, `±y` on y, a caption and the mesh.
+fn panel<'a, 'b>(
+    area: &'a Area<'b>,
+    caption: &str,
+    (t0, t1): (f64, f64),
+    y: f64,
+) -> DrawResult<Chart<'a, 'b>> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 18))
+        .margin(8)
+        .x_label_area_size(32)
+        .y_label_area_size(70)
+        .build_cartesian_2d(t0..t1, -y..y)?;
+    chart
+        .configure_mesh()
+        .x_desc("mission time, s")
+        .light_line_style(WHITE)
+        .draw()?;
+    Ok(chart)
+}
+
+fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> DrawResult<()> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
 }
 
 /// Draws the per-axis attitude errors of `estimates` against `truth` (arcsec), with the
@@ -98,18 +134,7 @@ pub fn attitude_errors(
             extent = 1.0;
         }
         let y = 1.1 * extent;
-        let mut chart = ChartBuilder::on(area)
-            .caption(format!("{name} error, arcsec"), ("sans-serif", 18))
-            .margin(8)
-            .x_label_area_size(32)
-            .y_label_area_size(70)
-            .build_cartesian_2d(t0..t1, -y..y)
-            .map_err(|x| err(x.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc("mission time, s")
-            .light_line_style(WHITE)
-            .draw()
+        let mut chart = panel(area, &format!("{name} error, arcsec"), (t0, t1), y)
             .map_err(|x| err(x.to_string()))?;
         let shade = RGBColor(255, 170, 60).mix(0.25).filled();
         chart
@@ -145,12 +170,7 @@ pub fn attitude_errors(
             .map_err(|x| err(x.to_string()))?
             .label("error")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|x| err(x.to_string()))?;
+        legend(&mut chart).map_err(|x| err(x.to_string()))?;
     }
     root.present().map_err(|x| err(x.to_string()))
 }
@@ -168,7 +188,7 @@ pub fn calibration(
     if estimates.is_empty() {
         return Err(PlotError::NoData);
     }
-    let target = truth.filter_target().unwrap_or_else(Matrix3::zeros);
+    let terms = calibration_terms(&truth.filter_target().unwrap_or_else(Matrix3::zeros));
     let k = stride(estimates.len());
     let pts: Vec<&Estimate> = estimates.iter().step_by(k).collect();
     let t0 = pts[0].time.as_secs_f64();
@@ -188,20 +208,13 @@ pub fn calibration(
                 let k = e.calibration.scale_factor;
                 [k.x, k.y, k.z, 0.0, 0.0, 0.0]
             },
-            vec![target[(0, 0)], target[(1, 1)], target[(2, 2)]],
+            terms[..3].to_vec(),
         ),
         (
             "misalignments, ppm",
             vec!["mxy", "mxz", "myx", "myz", "mzx", "mzy"],
             |e| e.calibration.misalignment,
-            vec![
-                target[(0, 1)],
-                target[(0, 2)],
-                target[(1, 0)],
-                target[(1, 2)],
-                target[(2, 0)],
-                target[(2, 1)],
-            ],
+            terms[3..].to_vec(),
         ),
     ];
     for (area, (caption, names, pick, targets)) in panels.iter().zip(groups) {
@@ -216,19 +229,7 @@ pub fn calibration(
             }
         }
         let y = 1.15 * extent.max(1.0);
-        let mut chart = ChartBuilder::on(area)
-            .caption(caption, ("sans-serif", 18))
-            .margin(8)
-            .x_label_area_size(32)
-            .y_label_area_size(70)
-            .build_cartesian_2d(t0..t1, -y..y)
-            .map_err(|x| err(x.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc("mission time, s")
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(|x| err(x.to_string()))?;
+        let mut chart = panel(area, caption, (t0, t1), y).map_err(|x| err(x.to_string()))?;
         for (i, name) in names.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
             chart
@@ -249,12 +250,7 @@ pub fn calibration(
                 ))
                 .map_err(|x| err(x.to_string()))?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|x| err(x.to_string()))?;
+        legend(&mut chart).map_err(|x| err(x.to_string()))?;
     }
     root.present().map_err(|x| err(x.to_string()))
 }

@@ -9,9 +9,8 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use nalgebra::Matrix3;
-
 use crate::estimators::{Estimate, EstimateError, FilterTuning};
+use crate::gyro_model::calibration_terms;
 use crate::metrics::{Metrics, in_gaps, metrics};
 use crate::offline::{Method, SpliceSettings, estimate, splice};
 use crate::scenario::{Scenario, ScenarioError};
@@ -109,36 +108,6 @@ struct Outcome {
     target: [f64; 9],
 }
 
-fn nine(e: &Estimate) -> [f64; 9] {
-    let c = &e.calibration;
-    let m = c.misalignment;
-    [
-        c.scale_factor.x,
-        c.scale_factor.y,
-        c.scale_factor.z,
-        m[0],
-        m[1],
-        m[2],
-        m[3],
-        m[4],
-        m[5],
-    ]
-}
-
-fn matrix_nine(m: &Matrix3<f64>) -> [f64; 9] {
-    [
-        m[(0, 0)],
-        m[(1, 1)],
-        m[(2, 2)],
-        m[(0, 1)],
-        m[(0, 2)],
-        m[(1, 0)],
-        m[(1, 2)],
-        m[(2, 0)],
-        m[(2, 1)],
-    ]
-}
-
 fn run_scenario(dir: &Path, name: &str, seed: Option<u64>) -> Result<Outcome, TablesError> {
     let mut s = Scenario::from_file(&dir.join(format!("{name}.toml")))?;
     if let Some(seed) = seed {
@@ -189,9 +158,15 @@ fn run_scenario(dir: &Path, name: &str, seed: Option<u64>) -> Result<Outcome, Ta
         .errors
         .calibration()
         .filter_target()
-        .map(|m| matrix_nine(&m))
+        .map(|m| calibration_terms(&m))
         .unwrap_or([f64::NAN; 9]);
-    let last = |i: usize| runs[i].estimates.last().map(nine).unwrap_or([f64::NAN; 9]);
+    let last = |i: usize| {
+        runs[i]
+            .estimates
+            .last()
+            .map(|e| e.calibration.terms())
+            .unwrap_or([f64::NAN; 9])
+    };
     Ok(Outcome {
         name: name.to_string(),
         seed: s.seed,

@@ -4,8 +4,8 @@
 //! claim is checked on more than one noise realisation. Where the bound is not what the
 //! physics of our simulator allows, the test says so and docs/accuracy.md explains it.
 
-use nalgebra::Matrix3;
 use padstream::estimators::FilterTuning;
+use padstream::gyro_model::calibration_terms;
 use padstream::metrics::{Metrics, in_gaps, metrics};
 use padstream::offline::{Method, SpliceSettings, estimate, splice};
 use padstream::scenario::Scenario;
@@ -50,37 +50,6 @@ fn gap_metrics(d: &SimData, tuning: &FilterTuning, method: Method) -> (Metrics, 
 /// `sqrt(rms_roll² + rms_pitch²)`: the pointing error including the mean offset, arcsec.
 fn rms_pointing(m: &Metrics) -> f64 {
     (m.axes[0].rms.powi(2) + m.axes[1].rms.powi(2)).sqrt() / ARCSEC
-}
-
-/// `[kx, ky, kz, mxy, mxz, myx, myz, mzx, mzy]` of a 3×3 calibration matrix.
-fn nine(m: &Matrix3<f64>) -> [f64; 9] {
-    [
-        m[(0, 0)],
-        m[(1, 1)],
-        m[(2, 2)],
-        m[(0, 1)],
-        m[(0, 2)],
-        m[(1, 0)],
-        m[(1, 2)],
-        m[(2, 0)],
-        m[(2, 1)],
-    ]
-}
-
-fn estimated_nine(e: &padstream::estimators::Estimate) -> [f64; 9] {
-    let c = &e.calibration;
-    let m = c.misalignment;
-    [
-        c.scale_factor.x,
-        c.scale_factor.y,
-        c.scale_factor.z,
-        m[0],
-        m[1],
-        m[2],
-        m[3],
-        m[4],
-        m[5],
-    ]
 }
 
 #[test]
@@ -133,9 +102,9 @@ fn per_axis_slews_need_and_calibrate_the_fifteen_state_filter() {
         // 3 % of M* = I − (I + M)⁻¹ (their 1-sigma is ~20 ppm of ~9800 ppm, i.e. 0.2 %).
         let obs = run15.observability.unwrap();
         assert!(obs.all_excited(), "seed {seed}: {obs:?}");
-        let target = nine(&s.gyro.errors.calibration().filter_target().unwrap());
+        let target = calibration_terms(&s.gyro.errors.calibration().filter_target().unwrap());
         let last = run15.estimates.last().unwrap();
-        for (i, (est, want)) in estimated_nine(last).iter().zip(target).enumerate() {
+        for (i, (est, want)) in last.calibration.terms().iter().zip(target).enumerate() {
             assert!(
                 (est - want).abs() < 0.03 * want.abs(),
                 "seed {seed} state {i}: {est} vs M* {want}"
@@ -237,12 +206,12 @@ fn rtw_scan_hrg_calibration_reaches_the_filter_target() {
     // 1000 ppm (docs/accuracy.md).
     for seed in [1, 2, 3] {
         let (d, tuning, s) = simulate("rtw_scan_hrg", seed);
-        let target = nine(&s.gyro.errors.calibration().filter_target().unwrap());
+        let target = calibration_terms(&s.gyro.errors.calibration().filter_target().unwrap());
         let ekf = estimate(&d.gyro, &d.stars, Method::Ekf15, &tuning).unwrap();
         let bat = estimate(&d.gyro, &d.stars, Method::Batch15, &tuning).unwrap();
         assert!(bat.convergence.as_ref().unwrap().converged, "seed {seed}");
-        let e = estimated_nine(ekf.estimates.last().unwrap());
-        let b = estimated_nine(&bat.estimates[0]);
+        let e = ekf.estimates.last().unwrap().calibration.terms();
+        let b = bat.estimates[0].calibration.terms();
         let z_row = [2, 7, 8];
         for i in 0..9 {
             let de = (e[i] - target[i]).abs() * 1e6;

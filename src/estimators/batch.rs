@@ -136,6 +136,18 @@ fn walk<const C: usize>(
     }
 }
 
+/// The covariance of the solution: the inverse of the information matrix.
+fn covariance<const N: usize>(
+    info: &SMatrix<f64, N, N>,
+) -> Result<SMatrix<f64, N, N>, EstimateError> {
+    Ok(info
+        .cholesky()
+        .ok_or(EstimateError::NotPositiveDefinite {
+            what: "batch information matrix",
+        })?
+        .inverse())
+}
+
 /// Runs the batch over `events`: the epoch is the first valid star frame, the prior is the
 /// EKF's initialisation (`P0` of algorithms.md §4). `N` must be `3 + C`.
 pub fn batch<const C: usize, const N: usize>(
@@ -239,13 +251,7 @@ pub fn batch<const C: usize, const N: usize>(
         let next = evaluate(&candidate);
         if next.cost <= pass.cost {
             // σ_l from the undamped information at the accepted point.
-            let cov = next
-                .info
-                .cholesky()
-                .ok_or(EstimateError::NotPositiveDefinite {
-                    what: "batch information matrix",
-                })?
-                .inverse();
+            let cov = covariance(&next.info)?;
             report.last_step_ratio = (0..N)
                 .map(|l| dx[l].abs() / cov[(l, l)].sqrt())
                 .fold(0.0, f64::max);
@@ -264,13 +270,7 @@ pub fn batch<const C: usize, const N: usize>(
     report.final_cost = pass.cost;
     report.residuals = pass.residuals;
 
-    let cov = pass
-        .info
-        .cholesky()
-        .ok_or(EstimateError::NotPositiveDefinite {
-            what: "batch information matrix",
-        })?
-        .inverse();
+    let cov = covariance(&pass.info)?;
     let calibration = calibration_estimate(&x.calibration);
     let mut calibration_sigma = [0.0; 12];
     for (k, s) in calibration_sigma.iter_mut().enumerate().take(C) {

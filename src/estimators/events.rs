@@ -62,6 +62,23 @@ fn seconds(ns: i64) -> f64 {
     ns as f64 / 1e9
 }
 
+/// The update event of a valid frame (counted), or `None` for a blind one (counted).
+fn star_event(frame: &StarFrame, report: &mut MergeReport) -> Option<Event> {
+    match frame.measurement() {
+        Some(m) => {
+            report.star_updates += 1;
+            Some(Event::Star {
+                time: frame.time,
+                measurement: *m,
+            })
+        }
+        None => {
+            report.star_blind += 1;
+            None
+        }
+    }
+}
+
 /// Merges time-ordered gyro samples and star frames into filter events.
 pub fn merge(
     gyro: &[GyroSample],
@@ -93,7 +110,7 @@ pub fn merge(
         let mut cur = from;
         while *si < stars.len() && stars[*si].time < to {
             let frame = &stars[*si];
-            if let Some(m) = frame.measurement() {
+            if let Some(update) = star_event(frame, report) {
                 if frame.time > cur {
                     events.push(Event::Propagate {
                         rate,
@@ -102,13 +119,7 @@ pub fn merge(
                     });
                     cur = frame.time;
                 }
-                events.push(Event::Star {
-                    time: frame.time,
-                    measurement: *m,
-                });
-                report.star_updates += 1;
-            } else {
-                report.star_blind += 1;
+                events.push(update);
             }
             *si += 1;
         }
@@ -150,16 +161,7 @@ pub fn merge(
             }
         }
         while si < stars.len() && stars[si].time == g.time {
-            let frame = &stars[si];
-            if let Some(m) = frame.measurement() {
-                events.push(Event::Star {
-                    time: frame.time,
-                    measurement: *m,
-                });
-                report.star_updates += 1;
-            } else {
-                report.star_blind += 1;
-            }
+            events.extend(star_event(&stars[si], &mut report));
             si += 1;
         }
         events.push(Event::Record {

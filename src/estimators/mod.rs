@@ -94,6 +94,15 @@ pub struct CalibrationEstimate {
     pub misalignment: [f64; 6],
 }
 
+impl CalibrationEstimate {
+    /// `[kx, ky, kz, mxy, mxz, myx, myz, mzx, mzy]`, the order of
+    /// [`crate::gyro_model::calibration_terms`].
+    pub fn terms(&self) -> [f64; 9] {
+        let (k, m) = (&self.scale_factor, &self.misalignment);
+        [k.x, k.y, k.z, m[0], m[1], m[2], m[3], m[4], m[5]]
+    }
+}
+
 /// One estimate at one gyro epoch.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
