@@ -84,7 +84,9 @@ fn panel<'a, 'b>(
     Ok(chart)
 }
 
-fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> DrawResult<()> {
+fn legend<'a, 'b: 'a, C: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, BitMapBackend<'b>, C>,
+) -> DrawResult<()> {
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.8))
@@ -252,5 +254,159 @@ pub fn calibration(
         }
         legend(&mut chart).map_err(|x| err(x.to_string()))?;
     }
+    root.present().map_err(|x| err(x.to_string()))
+}
+
+/// Draws the overlapping Allan deviations of `analyses` on log-log axes with their 1-sigma
+/// confidence intervals and the fitted `σ(τ)` (dashed), to `file`.
+pub fn allan_deviation(
+    file: &Path,
+    title: &str,
+    analyses: &[crate::noise::report::AxisAnalysis],
+) -> Result<(), PlotError> {
+    fonts();
+    let err = draw_err(file);
+    let rows: Vec<_> = analyses.iter().flat_map(|a| a.allan.iter()).collect();
+    if rows.is_empty() {
+        return Err(PlotError::NoData);
+    }
+    let (mut t0, mut t1, mut y0, mut y1) = (f64::MAX, 0.0_f64, f64::MAX, 0.0_f64);
+    for r in &rows {
+        t0 = t0.min(r.tau);
+        t1 = t1.max(r.tau);
+        if r.ci_low > 0.0 {
+            y0 = y0.min(r.ci_low);
+        }
+        y1 = y1.max(r.ci_high);
+    }
+    if t1 <= t0 {
+        t1 = t0 * 10.0;
+    }
+    let root = BitMapBackend::new(file, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| err(x.to_string()))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(90)
+        .build_cartesian_2d(
+            (t0 / 1.5..t1 * 1.5).log_scale(),
+            (y0 / 2.0..y1 * 2.0).log_scale(),
+        )
+        .map_err(|x| err(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("averaging time τ, s")
+        .y_desc("Allan deviation of the rate, rad/s")
+        .y_label_formatter(&|v| format!("{v:.0e}"))
+        .draw()
+        .map_err(|x| err(x.to_string()))?;
+    for (i, a) in analyses.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        chart
+            .draw_series(a.allan.iter().map(|r| {
+                ErrorBar::new_vertical(
+                    r.tau,
+                    r.ci_low.max(y0 / 2.0),
+                    r.adev,
+                    r.ci_high,
+                    color.filled(),
+                    6,
+                )
+            }))
+            .map_err(|x| err(x.to_string()))?
+            .label(format!("{} axis", a.axis))
+            .legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
+        let f = &a.fit;
+        let model = |tau: f64| {
+            (3.0 * f.angle_white_noise.value.powi(2) / (tau * tau)
+                + f.angle_random_walk.value.powi(2) / tau
+                + 0.4413 * f.bias_instability.value.powi(2)
+                + f.rate_random_walk.value.powi(2) * tau / 3.0)
+                .sqrt()
+        };
+        let curve: Vec<(f64, f64)> = (0..=100)
+            .map(|k| {
+                let tau = t0 * (t1 / t0).powf(k as f64 / 100.0);
+                (tau, model(tau))
+            })
+            .collect();
+        chart
+            .draw_series(DashedLineSeries::new(curve, 6, 4, color.stroke_width(2)))
+            .map_err(|x| err(x.to_string()))?;
+    }
+    legend(&mut chart).map_err(|x| err(x.to_string()))?;
+    root.present().map_err(|x| err(x.to_string()))
+}
+
+/// Draws the one-sided rate PSDs of `analyses` on log-log axes with the fitted levels
+/// (dashed), to `file`.
+pub fn power_spectrum(
+    file: &Path,
+    title: &str,
+    analyses: &[crate::noise::report::AxisAnalysis],
+    tau0: f64,
+) -> Result<(), PlotError> {
+    fonts();
+    let err = draw_err(file);
+    let (mut f0, mut f1, mut y0, mut y1) = (f64::MAX, 0.0_f64, f64::MAX, 0.0_f64);
+    for a in analyses {
+        for (&f, &s) in a.psd.frequency.iter().zip(&a.psd.density) {
+            if s > 0.0 {
+                f0 = f0.min(f);
+                f1 = f1.max(f);
+                y0 = y0.min(s);
+                y1 = y1.max(s);
+            }
+        }
+    }
+    if f1 <= f0 {
+        return Err(PlotError::NoData);
+    }
+    let root = BitMapBackend::new(file, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| err(x.to_string()))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(90)
+        .build_cartesian_2d((f0..f1).log_scale(), (y0 / 2.0..y1 * 2.0).log_scale())
+        .map_err(|x| err(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("frequency, Hz")
+        .y_desc("one-sided PSD of the rate, (rad/s)²/Hz")
+        .y_label_formatter(&|v| format!("{v:.0e}"))
+        .draw()
+        .map_err(|x| err(x.to_string()))?;
+    for (i, a) in analyses.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        let k = stride(a.psd.frequency.len());
+        chart
+            .draw_series(LineSeries::new(
+                a.psd
+                    .frequency
+                    .iter()
+                    .zip(&a.psd.density)
+                    .step_by(k)
+                    .filter(|(_, s)| **s > 0.0)
+                    .map(|(&f, &s)| (f, s)),
+                color.mix(0.6).stroke_width(1),
+            ))
+            .map_err(|x| err(x.to_string()))?
+            .label(format!("{} axis", a.axis))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
+        let model: Vec<(f64, f64)> = (0..=200)
+            .map(|j| {
+                let f = f0 * (f1 / f0).powf(j as f64 / 200.0);
+                let m = crate::noise::psd::psd_model(&a.psd_fit, f, tau0);
+                (f, (m[0] + m[1] + m[2]).max(y0 / 2.0))
+            })
+            .collect();
+        chart
+            .draw_series(DashedLineSeries::new(model, 6, 4, color.stroke_width(2)))
+            .map_err(|x| err(x.to_string()))?;
+    }
+    legend(&mut chart).map_err(|x| err(x.to_string()))?;
     root.present().map_err(|x| err(x.to_string()))
 }

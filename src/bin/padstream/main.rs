@@ -1,6 +1,7 @@
 //! `padstream`: the command-line front end of the library.
 
 mod estimate;
+mod noise;
 mod simulate;
 mod tables;
 
@@ -26,6 +27,8 @@ enum Command {
     Evaluate(estimate::EvaluateArgs),
     /// Plot attitude errors (±1σ/±3σ, starless shaded) and calibration against truth (PNG).
     Plot(estimate::PlotArgs),
+    /// Gyro noise analysis: Allan deviation, PSD, coefficients, plots, filter config.
+    Noise(noise::Args),
     /// Recompute the dissertation's simulated-data tables 6.2, 6.4, 6.5, 6.9–6.12.
     Tables(tables::Args),
 }
@@ -45,6 +48,7 @@ fn main() -> ExitCode {
         Command::Evaluate(args) => estimate::run_evaluate(args),
         Command::Tables(args) => tables::run(args),
         Command::Plot(args) => estimate::run_plot(args),
+        Command::Noise(args) => noise::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
