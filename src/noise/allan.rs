@@ -151,7 +151,7 @@ pub fn allan(series: &Series, grid: &TauGrid) -> Vec<AllanPoint> {
                 nterms += 1;
                 k += m;
             }
-            if n >= 3 * m + 1 {
+            if n > 3 * m {
                 // S_k = Σ_{i<k} x_i makes each inner sum of m second differences O(1).
                 let mut s = Vec::with_capacity(n + 1);
                 let mut acc = 0.0;

@@ -193,15 +193,15 @@ pub fn read_gyro(path: &Path, kind: Option<InputKind>) -> Result<GyroSeries, Rea
             }
         };
         let t = num(time_col)? * time_scale;
-        if let Some(&prev) = times.last() {
-            if t <= prev {
-                return Err(format_err(
-                    &file,
-                    i + 1,
-                    Some(names[time_col]),
-                    format!("time {t} s does not increase (previous {prev} s)"),
-                ));
-            }
+        if let Some(&prev) = times.last()
+            && t <= prev
+        {
+            return Err(format_err(
+                &file,
+                i + 1,
+                Some(names[time_col]),
+                format!("time {t} s does not increase (previous {prev} s)"),
+            ));
         }
         times.push(t);
         for (a, &c) in cols.iter().enumerate() {
