@@ -106,6 +106,15 @@ fn every_scenario_loads_runs_and_matches_its_set_up() {
                 "{label}: {f:?}"
             );
         }
+        if stem.starts_with("noise_case") {
+            // The noise-analysis cases: chapter 5's noise, no systematic errors.
+            let n = s.gyro.noise;
+            let present = [n.angle_white_noise, n.angle_random_walk, n.rate_random_walk];
+            assert!(present.iter().any(|&v| v > 0.0), "{label}");
+            assert_eq!(s.gyro.errors.scale_factor, [0.0; 3], "{label}");
+            assert_eq!(s.duration, 13_000.0, "{label}");
+            continue;
+        }
         if stem.ends_with("_hrg") {
             assert_eq!(
                 s.gyro.noise.rate_random_walk,

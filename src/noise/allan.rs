@@ -116,8 +116,56 @@ pub struct AllanPoint {
     pub mdev: f64,
 }
 
-fn second_difference(x: &[f64], k: usize, m: usize) -> f64 {
-    x[k + 2 * m] - 2.0 * x[k + m] + x[k]
+/// Sums of squared second differences of one segment at factor `m`: overlapping,
+/// non-overlapping and modified, with their term counts.
+#[derive(Debug, Clone, Copy, Default)]
+struct Sums {
+    overlapping: (f64, usize),
+    clusters: (f64, usize),
+    modified: (f64, usize),
+}
+
+fn segment_sums(x: &[f64], cumulative: &[f64], m: usize) -> Sums {
+    let n = x.len();
+    let mut out = Sums::default();
+    if n < 2 * m + 1 {
+        return out;
+    }
+    // Zipped slices instead of indexing: no bounds checks in the O(N) loops.
+    let overlapping: f64 = x[2 * m..]
+        .iter()
+        .zip(&x[m..])
+        .zip(x)
+        .map(|((a, b), c)| {
+            let d = a - 2.0 * b + c;
+            d * d
+        })
+        .sum();
+    out.overlapping = (overlapping, n - 2 * m);
+    let mut k = 0;
+    while k + 2 * m < n {
+        let d = x[k + 2 * m] - 2.0 * x[k + m] + x[k];
+        out.clusters.0 += d * d;
+        out.clusters.1 += 1;
+        k += m;
+    }
+    if n > 3 * m {
+        // With S_k = Σ_{i<k} x_i each inner sum of m second differences is
+        // S_{j+3m} − 3 S_{j+2m} + 3 S_{j+m} − S_j.
+        let s = cumulative;
+        let modified: f64 = s[3 * m..=n]
+            .iter()
+            .zip(&s[2 * m..])
+            .zip(&s[m..])
+            .zip(s)
+            .map(|(((a, b), c), d)| {
+                let inner = a - 3.0 * b + 3.0 * c - d;
+                inner * inner
+            })
+            .sum();
+        out.modified = (modified, n - 3 * m + 1);
+    }
+    out
 }
 
 /// The deviations of `series` on `grid`. Averaging times with no complete term in any segment
@@ -128,68 +176,50 @@ pub fn allan(series: &Series, grid: &TauGrid) -> Vec<AllanPoint> {
         return Vec::new();
     }
     let tau0 = series.tau0;
-    let mut out = Vec::new();
-    for m in grid.factors(tau0, (longest - 1) / 2) {
-        let tau = m as f64 * tau0;
-        let (mut sum, mut terms) = (0.0, 0usize);
-        let (mut nsum, mut nterms) = (0.0, 0usize);
-        let (mut msum, mut mterms) = (0.0, 0usize);
-        for x in &series.segments {
-            let n = x.len();
-            if n < 2 * m + 1 {
-                continue;
-            }
-            for k in 0..n - 2 * m {
-                let d = second_difference(x, k, m);
-                sum += d * d;
-            }
-            terms += n - 2 * m;
-            let mut k = 0;
-            while k + 2 * m < n {
-                let d = second_difference(x, k, m);
-                nsum += d * d;
-                nterms += 1;
-                k += m;
-            }
-            if n > 3 * m {
-                // S_k = Σ_{i<k} x_i makes each inner sum of m second differences O(1).
-                let mut s = Vec::with_capacity(n + 1);
-                let mut acc = 0.0;
-                s.push(0.0);
-                for &v in x {
-                    acc += v;
-                    s.push(acc);
-                }
-                for j in 0..=n - 3 * m {
-                    let inner = (s[j + 3 * m] - s[j + 2 * m]) - 2.0 * (s[j + 2 * m] - s[j + m])
-                        + (s[j + m] - s[j]);
-                    msum += inner * inner;
-                }
-                mterms += n - 3 * m + 1;
-            }
+    let factors = grid.factors(tau0, (longest - 1) / 2);
+    let mut totals = vec![Sums::default(); factors.len()];
+    for x in &series.segments {
+        let mut cumulative = Vec::with_capacity(x.len() + 1);
+        let mut acc = 0.0;
+        cumulative.push(0.0);
+        for &v in x {
+            acc += v;
+            cumulative.push(acc);
         }
-        if terms == 0 {
-            continue;
+        for (total, &m) in totals.iter_mut().zip(&factors) {
+            let s = segment_sums(x, &cumulative, m);
+            total.overlapping.0 += s.overlapping.0;
+            total.overlapping.1 += s.overlapping.1;
+            total.clusters.0 += s.clusters.0;
+            total.clusters.1 += s.clusters.1;
+            total.modified.0 += s.modified.0;
+            total.modified.1 += s.modified.1;
         }
-        let denom = 2.0 * tau * tau;
-        out.push(AllanPoint {
-            m,
-            tau,
-            adev: (sum / (denom * terms as f64)).sqrt(),
-            terms,
-            adev_clusters: if nterms > 0 {
-                (nsum / (denom * nterms as f64)).sqrt()
-            } else {
-                f64::NAN
-            },
-            mdev: if mterms > 0 {
-                (msum / (denom * (m * m) as f64 * mterms as f64)).sqrt()
-            } else {
-                f64::NAN
-            },
-        });
     }
-    out
+    factors
+        .iter()
+        .zip(&totals)
+        .filter(|(_, t)| t.overlapping.1 > 0)
+        .map(|(&m, t)| {
+            let tau = m as f64 * tau0;
+            let denom = 2.0 * tau * tau;
+            let dev = |(sum, count): (f64, usize), scale: f64| {
+                if count > 0 {
+                    (sum / (denom * scale * count as f64)).sqrt()
+                } else {
+                    f64::NAN
+                }
+            };
+            AllanPoint {
+                m,
+                tau,
+                adev: dev(t.overlapping, 1.0),
+                terms: t.overlapping.1,
+                adev_clusters: dev(t.clusters, 1.0),
+                mdev: dev(t.modified, (m * m) as f64),
+            }
+        })
+        .collect()
 }
 
 /// The overlapping Allan deviation of the rate at `τ = m τ0` from contiguous angle samples
