@@ -1,0 +1,167 @@
+//! Service (topic) names under a per-run prefix, and the quality of service of each.
+//!
+//! Every run, and every test, uses its own prefix, so pipelines on one machine never see each
+//! other's data (architecture.md, principle 5). A prefix is 1–48 characters of `a–z`, `0–9`,
+//! `-` and `_`; names are `<prefix>/<topic>`.
+
+use std::fmt;
+
+/// The services of a pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Topic {
+    /// [`crate::wire::GyroSample`]s from a gyro replay.
+    Gyro,
+    /// [`crate::wire::StarFrame`]s from a star-tracker replay.
+    Star,
+    /// [`crate::wire::AttitudeEstimate`]s of the filter node (or a plug-in filter).
+    AttitudeEkf,
+    /// [`crate::wire::AttitudeEstimate`]s of splices.
+    AttitudeSplice,
+    /// [`crate::wire::GapEvent`]s of the gap detector.
+    Gap,
+    /// Request-response: [`crate::wire::SpliceRequest`] → [`crate::wire::SplicedChunk`]s.
+    Splice,
+    /// [`crate::wire::NodeHealth`] of every node.
+    Health,
+    /// [`crate::wire::EndOfStream`] of a data stream.
+    End(Stream),
+}
+
+/// The data streams that end with an [`crate::wire::EndOfStream`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Stream {
+    /// The gyro stream.
+    Gyro,
+    /// The star stream.
+    Star,
+    /// The filter's estimates.
+    AttitudeEkf,
+}
+
+impl Topic {
+    /// The topic's part of the service name.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Topic::Gyro => "gyro",
+            Topic::Star => "star",
+            Topic::AttitudeEkf => "attitude/ekf",
+            Topic::AttitudeSplice => "attitude/splice",
+            Topic::Gap => "gap",
+            Topic::Splice => "splice",
+            Topic::Health => "health",
+            Topic::End(Stream::Gyro) => "gyro/end",
+            Topic::End(Stream::Star) => "star/end",
+            Topic::End(Stream::AttitudeEkf) => "attitude/ekf/end",
+        }
+    }
+}
+
+/// Why a run prefix is not usable.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PrefixError {
+    /// Empty or longer than [`MAX_PREFIX_LEN`].
+    #[error("prefix `{0}` must have 1 to {MAX_PREFIX_LEN} characters")]
+    Length(String),
+    /// A character outside `a–z 0–9 - _`.
+    #[error("prefix `{prefix}` has the character `{bad}` (allowed: a-z 0-9 - _)")]
+    Character {
+        /// The prefix.
+        prefix: String,
+        /// The first bad character.
+        bad: char,
+    },
+}
+
+/// Longest accepted prefix.
+pub const MAX_PREFIX_LEN: usize = 48;
+
+/// A checked run prefix.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct RunPrefix(String);
+
+impl RunPrefix {
+    /// Checks `prefix`.
+    pub fn new(prefix: &str) -> Result<RunPrefix, PrefixError> {
+        if prefix.is_empty() || prefix.len() > MAX_PREFIX_LEN {
+            return Err(PrefixError::Length(prefix.to_string()));
+        }
+        if let Some(bad) = prefix
+            .chars()
+            .find(|c| !(c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '-' || *c == '_'))
+        {
+            return Err(PrefixError::Character {
+                prefix: prefix.to_string(),
+                bad,
+            });
+        }
+        Ok(RunPrefix(prefix.to_string()))
+    }
+
+    /// The service name of `topic` in this run: `<prefix>/<topic>`.
+    pub fn service(&self, topic: Topic) -> String {
+        format!("{}/{}", self.0, topic.suffix())
+    }
+
+    /// The prefix itself.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Display for RunPrefix {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Quality of service, in one place. Creators set these; openers rely on them (iceoryx2: the
+/// creator's QoS is authoritative).
+pub mod qos {
+    use std::time::Duration;
+
+    /// Filter inputs and the product path are lossless: no safe overflow, publishers block
+    /// (with [`BACKPRESSURE_TIMEOUT`]) when a subscriber is full.
+    pub const SAFE_OVERFLOW: bool = false;
+    /// A publisher blocked longer than this on a full subscriber gives up, counts the message as
+    /// dropped, runs dead-node cleanup and reports it (a dead subscriber would block it forever).
+    pub const BACKPRESSURE_TIMEOUT: Duration = Duration::from_secs(5);
+    /// Per-subscriber queue of the gyro stream (10 Hz: 100 s of data).
+    pub const GYRO_BUFFER: usize = 1024;
+    /// Per-subscriber queue of the star stream.
+    pub const STAR_BUFFER: usize = 256;
+    /// Per-subscriber queue of the attitude streams.
+    pub const ATTITUDE_BUFFER: usize = 1024;
+    /// Per-subscriber queue of gap events and health messages.
+    pub const EVENT_BUFFER: usize = 64;
+    /// Late joiners get no history: a consumer must be connected before data flows.
+    pub const HISTORY: usize = 0;
+    /// Subscribers per service (product, recorder, gap detector, batch, plug-ins).
+    pub const MAX_SUBSCRIBERS: usize = 8;
+    /// Publishers per service.
+    pub const MAX_PUBLISHERS: usize = 2;
+    /// Samples a subscriber may hold at once.
+    pub const MAX_BORROWED: usize = 4;
+    /// Active splice requests per client.
+    pub const MAX_ACTIVE_SPLICE_REQUESTS: usize = 4;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prefixes_and_names() {
+        let p = RunPrefix::new("run-42_a").unwrap();
+        assert_eq!(p.service(Topic::Gyro), "run-42_a/gyro");
+        assert_eq!(
+            p.service(Topic::End(Stream::AttitudeEkf)),
+            "run-42_a/attitude/ekf/end"
+        );
+        assert!(matches!(RunPrefix::new(""), Err(PrefixError::Length(_))));
+        assert!(matches!(
+            RunPrefix::new("Run/1"),
+            Err(PrefixError::Character { bad: 'R', .. })
+        ));
+        assert!(RunPrefix::new(&"a".repeat(49)).is_err());
+    }
+}
