@@ -79,111 +79,196 @@ fn star_event(frame: &StarFrame, report: &mut MergeReport) -> Option<Event> {
     }
 }
 
-/// Merges time-ordered gyro samples and star frames into filter events.
-pub fn merge(
-    gyro: &[GyroSample],
-    stars: &[StarFrame],
-) -> Result<(Vec<Event>, MergeReport), EstimateError> {
-    for pair in stars.windows(2) {
-        if pair[1].time <= pair[0].time {
+/// The merge as a stream: gyro samples and star frames are pushed as they arrive (each stream
+/// in its own time order), and [`StreamMerger::drain`] emits the events that are final.
+///
+/// A gyro sample covering `[t, t + Δ)` is final once no star frame stamped before `t + Δ` can
+/// still arrive: the star stream's watermark (the time of its latest frame, frames being in
+/// order) has reached `t + Δ`, or the star stream has ended. The offline [`merge`] is this
+/// merger fed everything at once, so streamed and offline events are the same, bit for bit.
+#[derive(Debug, Clone, Default)]
+pub struct StreamMerger {
+    stars: std::collections::VecDeque<StarFrame>,
+    gyro: std::collections::VecDeque<GyroSample>,
+    last_star: Option<MissionTime>,
+    stars_closed: bool,
+    previous_end: Option<MissionTime>,
+    last_rate: Vector3<f64>,
+    coasted: bool,
+    report: MergeReport,
+}
+
+impl StreamMerger {
+    /// An empty merger.
+    pub fn new() -> Self {
+        StreamMerger::default()
+    }
+
+    /// Accepts the next star frame; frames must come in strictly increasing time.
+    pub fn push_star(&mut self, frame: StarFrame) -> Result<(), EstimateError> {
+        if let Some(prev) = self.last_star
+            && frame.time <= prev
+        {
             return Err(EstimateError::StarTimeNotIncreasing {
-                seq: pair[1].seq,
-                time: pair[1].time.ns(),
-                previous: pair[0].time.ns(),
+                seq: frame.seq,
+                time: frame.time.ns(),
+                previous: prev.ns(),
             });
         }
+        self.last_star = Some(frame.time);
+        self.stars.push_back(frame);
+        Ok(())
     }
-    let mut report = MergeReport::default();
-    let mut events = Vec::with_capacity(gyro.len() * 2 + stars.len());
-    let mut si = 0;
-    let mut previous_end: Option<MissionTime> = None;
-    let mut last_rate = Vector3::zeros();
-    let mut coasted = false;
 
-    // Emits star events and propagation pieces from `from` up to (excluding) `to`.
-    let cover = |events: &mut Vec<Event>,
-                 report: &mut MergeReport,
-                 si: &mut usize,
-                 from: MissionTime,
-                 to: MissionTime,
-                 rate: Vector3<f64>| {
+    /// The star stream has ended: no frame will come any more.
+    pub fn close_stars(&mut self) {
+        self.stars_closed = true;
+    }
+
+    /// Accepts the next gyro sample (checked when it is processed).
+    pub fn push_gyro(&mut self, sample: GyroSample) {
+        self.gyro.push_back(sample);
+    }
+
+    /// Gyro samples received but not yet final.
+    pub fn pending_gyro(&self) -> usize {
+        self.gyro.len()
+    }
+
+    /// What the merge did so far. Frames still buffered after the gyro data ended are counted
+    /// as outside by [`StreamMerger::finish`].
+    pub fn report(&self) -> MergeReport {
+        self.report
+    }
+
+    /// Appends the events of every gyro sample that is final to `out`.
+    pub fn drain(&mut self, out: &mut Vec<Event>) -> Result<(), EstimateError> {
+        while let Some(g) = self.gyro.front().copied() {
+            if g.interval_ns <= 0 {
+                return Err(EstimateError::BadInterval {
+                    seq: g.seq,
+                    interval_ns: g.interval_ns,
+                });
+            }
+            let end = g.time.plus_ns(g.interval_ns);
+            let known = self.stars_closed || self.last_star.is_some_and(|t| t >= end);
+            if !known {
+                break;
+            }
+            self.gyro.pop_front();
+            self.process(&g, end, out)?;
+        }
+        Ok(())
+    }
+
+    /// Ends the merge: the report, with buffered frames that no gyro sample covers counted as
+    /// outside.
+    pub fn finish(mut self) -> MergeReport {
+        self.report.star_outside += self.stars.len() as u64;
+        self.report
+    }
+
+    /// Emits star events and propagation pieces from `from` up to (excluding) `to`.
+    fn cover(
+        &mut self,
+        out: &mut Vec<Event>,
+        from: MissionTime,
+        to: MissionTime,
+        rate: Vector3<f64>,
+    ) {
         let mut cur = from;
-        while *si < stars.len() && stars[*si].time < to {
-            let frame = &stars[*si];
-            if let Some(update) = star_event(frame, report) {
+        while let Some(frame) = self.stars.front().copied().filter(|f| f.time < to) {
+            self.stars.pop_front();
+            if let Some(update) = star_event(&frame, &mut self.report) {
                 if frame.time > cur {
-                    events.push(Event::Propagate {
+                    out.push(Event::Propagate {
                         rate,
                         dt: seconds(frame.time.ns() - cur.ns()),
                         end: frame.time,
                     });
                     cur = frame.time;
                 }
-                events.push(update);
+                out.push(update);
             }
-            *si += 1;
         }
         if to > cur {
-            events.push(Event::Propagate {
+            out.push(Event::Propagate {
                 rate,
                 dt: seconds(to.ns() - cur.ns()),
                 end: to,
             });
         }
-    };
+    }
 
-    for g in gyro {
-        if g.interval_ns <= 0 {
-            return Err(EstimateError::BadInterval {
-                seq: g.seq,
-                interval_ns: g.interval_ns,
-            });
-        }
-        match previous_end {
-            Some(end) if g.time < end => {
+    fn process(
+        &mut self,
+        g: &GyroSample,
+        end: MissionTime,
+        out: &mut Vec<Event>,
+    ) -> Result<(), EstimateError> {
+        match self.previous_end {
+            Some(prev) if g.time < prev => {
                 return Err(EstimateError::GyroTimeNotIncreasing {
                     seq: g.seq,
                     start: g.time.ns(),
-                    previous_end: end.ns(),
+                    previous_end: prev.ns(),
                 });
             }
-            Some(end) if g.time > end => {
-                report.gyro_holes += 1;
-                coasted = true;
-                cover(&mut events, &mut report, &mut si, end, g.time, last_rate);
+            Some(prev) if g.time > prev => {
+                self.report.gyro_holes += 1;
+                self.coasted = true;
+                let rate = self.last_rate;
+                self.cover(out, prev, g.time, rate);
             }
             Some(_) => {}
             None => {
-                while si < stars.len() && stars[si].time < g.time {
-                    report.star_outside += 1;
-                    si += 1;
+                while self.stars.front().is_some_and(|f| f.time < g.time) {
+                    self.stars.pop_front();
+                    self.report.star_outside += 1;
                 }
             }
         }
-        while si < stars.len() && stars[si].time == g.time {
-            events.extend(star_event(&stars[si], &mut report));
-            si += 1;
+        while let Some(frame) = self.stars.front().copied().filter(|f| f.time == g.time) {
+            self.stars.pop_front();
+            out.extend(star_event(&frame, &mut self.report));
         }
-        events.push(Event::Record {
+        out.push(Event::Record {
             time: g.time,
-            coasted,
+            coasted: self.coasted,
         });
-        report.gyro_epochs += 1;
-        coasted = false;
+        self.report.gyro_epochs += 1;
+        self.coasted = false;
         let rate = if g.status == GyroStatus::Valid {
             g.angle_increment_rad / seconds(g.interval_ns)
         } else {
-            report.gyro_invalid += 1;
-            coasted = true;
-            last_rate
+            self.report.gyro_invalid += 1;
+            self.coasted = true;
+            self.last_rate
         };
-        let end = g.time.plus_ns(g.interval_ns);
-        cover(&mut events, &mut report, &mut si, g.time, end, rate);
-        previous_end = Some(end);
-        last_rate = rate;
+        self.cover(out, g.time, end, rate);
+        self.previous_end = Some(end);
+        self.last_rate = rate;
+        Ok(())
     }
-    report.star_outside += (stars.len() - si) as u64;
-    Ok((events, report))
+}
+
+/// Merges time-ordered gyro samples and star frames into filter events (the
+/// [`StreamMerger`] fed everything at once).
+pub fn merge(
+    gyro: &[GyroSample],
+    stars: &[StarFrame],
+) -> Result<(Vec<Event>, MergeReport), EstimateError> {
+    let mut merger = StreamMerger::new();
+    for frame in stars {
+        merger.push_star(*frame)?;
+    }
+    merger.close_stars();
+    let mut events = Vec::with_capacity(gyro.len() * 2 + stars.len());
+    for g in gyro {
+        merger.push_gyro(*g);
+    }
+    merger.drain(&mut events)?;
+    Ok((events, merger.finish()))
 }
 
 #[cfg(test)]
@@ -263,6 +348,40 @@ mod tests {
         let (events, report) = merge(&g, &[star(200, true)]).unwrap();
         assert_eq!(kinds(&events), "R0 P100 P200 S200 P300 R300c P400");
         assert_eq!(report.gyro_holes, 1);
+    }
+
+    /// Frames and samples pushed one by one, interleaved as a bus delivers them, give exactly
+    /// the offline events; nothing is emitted before the star watermark allows it.
+    #[test]
+    fn streamed_merge_equals_offline_merge() {
+        let g: Vec<_> = (0..50).map(gyro).collect();
+        let s: Vec<_> = (0..50)
+            .filter(|t| t % 7 != 3)
+            .map(|t| star(t * 100 + if t % 5 == 0 { 30 } else { 0 }, t % 11 != 4))
+            .collect();
+        let (offline, offline_report) = merge(&g, &s).unwrap();
+        let mut m = StreamMerger::new();
+        let mut streamed = Vec::new();
+        let mut si = 0;
+        for sample in &g {
+            m.push_gyro(*sample);
+            m.drain(&mut streamed).unwrap();
+            // The star for this epoch has not come yet: the sample must wait.
+            assert!(m.pending_gyro() >= 1);
+            while si < s.len() && s[si].time.ns() <= sample.time.ns() + 150 {
+                m.push_star(s[si]).unwrap();
+                si += 1;
+                m.drain(&mut streamed).unwrap();
+            }
+        }
+        for frame in &s[si..] {
+            m.push_star(*frame).unwrap();
+        }
+        m.close_stars();
+        m.drain(&mut streamed).unwrap();
+        assert_eq!(m.pending_gyro(), 0);
+        assert_eq!(m.finish(), offline_report);
+        assert_eq!(streamed, offline);
     }
 
     #[test]
