@@ -216,43 +216,80 @@ pub struct EkfRun<const C: usize> {
     pub innovations: Vec<(MissionTime, Innovation)>,
 }
 
+/// The EKF as a stream of events: initialises at the first valid star frame, then applies
+/// each event as it comes. [`run_ekf`] is this fed all events at once, so a streaming node and
+/// the offline pipeline produce the same estimates bit for bit.
+#[derive(Debug, Clone)]
+pub struct EkfStream<const C: usize> {
+    filter: Option<Ekf<C>>,
+    tuning: FilterTuning,
+    pending: u32,
+    /// Star residuals, one per update after the initialisation.
+    pub innovations: Vec<(MissionTime, Innovation)>,
+}
+
+impl<const C: usize> EkfStream<C> {
+    /// A filter not yet initialised.
+    pub fn new(tuning: FilterTuning) -> Self {
+        EkfStream {
+            filter: None,
+            tuning,
+            pending: 0,
+            innovations: Vec::new(),
+        }
+    }
+
+    /// The filter, once initialised.
+    pub fn filter(&self) -> Option<&Ekf<C>> {
+        self.filter.as_ref()
+    }
+
+    /// Applies `events`, appending one estimate per record event (from the initialisation on).
+    pub fn process(
+        &mut self,
+        events: &[Event],
+        out: &mut Vec<Estimate>,
+    ) -> Result<(), EstimateError> {
+        for event in events {
+            match event {
+                Event::Star { time, measurement } => {
+                    match &mut self.filter {
+                        None => self.filter = Some(Ekf::new(*time, measurement, self.tuning)),
+                        Some(f) => self.innovations.push((*time, f.update(measurement)?)),
+                    }
+                    self.pending |= flags::STAR_UPDATE;
+                }
+                Event::Record { coasted, .. } => {
+                    if let Some(f) = &self.filter {
+                        let coast = if *coasted { flags::COASTED } else { 0 };
+                        out.push(f.estimate(self.pending | coast));
+                    }
+                    self.pending = 0;
+                }
+                Event::Propagate { rate, dt, end } => {
+                    if let Some(f) = &mut self.filter {
+                        f.propagate(rate, *dt, *end);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Runs the EKF over `events`, initialising at the first valid star frame.
 pub fn run_ekf<const C: usize>(
     events: &[Event],
     tuning: FilterTuning,
 ) -> Result<EkfRun<C>, EstimateError> {
-    let mut filter: Option<Ekf<C>> = None;
+    let mut stream = EkfStream::<C>::new(tuning);
     let mut estimates = Vec::new();
-    let mut innovations = Vec::new();
-    let mut pending = 0;
-    for event in events {
-        match event {
-            Event::Star { time, measurement } => {
-                match &mut filter {
-                    None => filter = Some(Ekf::new(*time, measurement, tuning)),
-                    Some(f) => innovations.push((*time, f.update(measurement)?)),
-                }
-                pending |= flags::STAR_UPDATE;
-            }
-            Event::Record { coasted, .. } => {
-                if let Some(f) = &filter {
-                    let coast = if *coasted { flags::COASTED } else { 0 };
-                    estimates.push(f.estimate(pending | coast));
-                }
-                pending = 0;
-            }
-            Event::Propagate { rate, dt, end } => {
-                if let Some(f) = &mut filter {
-                    f.propagate(rate, *dt, *end);
-                }
-            }
-        }
-    }
-    let final_state = filter.ok_or(EstimateError::NoValidStar)?;
+    stream.process(events, &mut estimates)?;
+    let final_state = stream.filter.ok_or(EstimateError::NoValidStar)?;
     Ok(EkfRun {
         estimates,
         final_state,
-        innovations,
+        innovations: stream.innovations,
     })
 }
 

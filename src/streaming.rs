@@ -1,0 +1,204 @@
+//! Node logic of the streaming pipeline, without the bus: what a service does with each
+//! message, so that it can be tested by feeding scripted messages (the services are thin
+//! loops around these).
+
+use padstream_messages::wire;
+
+use crate::estimators::ekf::EkfStream;
+use crate::estimators::events::{Event, StreamMerger};
+use crate::estimators::{Estimate, EstimateError, FilterTuning};
+use crate::wire::{gyro_from_wire, star_from_wire};
+
+/// A node's message counters (published as `NodeHealth`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Counters {
+    /// Messages received.
+    pub received: u64,
+    /// Messages rejected by validation.
+    pub rejected: u64,
+    /// Messages dropped (backpressure timeouts; set by the service).
+    pub dropped: u64,
+    /// Messages published.
+    pub published: u64,
+}
+
+/// A rejected message: which stream, its sequence number and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rejection {
+    /// `gyro` or `star`.
+    pub stream: &'static str,
+    /// The message's sequence number.
+    pub seq: u64,
+    /// Why it was rejected.
+    pub reason: String,
+}
+
+/// The filter node: validates gyro and star messages, merges them by mission time with the star
+/// watermark, runs the EKF and yields one estimate per gyro epoch — exactly what the offline
+/// pipeline computes from the same accepted data.
+#[derive(Debug, Clone)]
+pub struct FilterNode<const C: usize> {
+    merger: StreamMerger,
+    ekf: EkfStream<C>,
+    last_gyro_ns: Option<i64>,
+    last_star_ns: Option<i64>,
+    events: Vec<Event>,
+    /// Counters of the inputs.
+    pub counters: Counters,
+    /// The most recent rejections (the first 100 are kept).
+    pub rejections: Vec<Rejection>,
+}
+
+const KEPT_REJECTIONS: usize = 100;
+
+impl<const C: usize> FilterNode<C> {
+    /// A node with the filter `tuning`.
+    pub fn new(tuning: FilterTuning) -> Self {
+        FilterNode {
+            merger: StreamMerger::new(),
+            ekf: EkfStream::new(tuning),
+            last_gyro_ns: None,
+            last_star_ns: None,
+            events: Vec::new(),
+            counters: Counters::default(),
+            rejections: Vec::new(),
+        }
+    }
+
+    fn reject(&mut self, stream: &'static str, seq: u64, reason: String) {
+        self.counters.rejected += 1;
+        if self.rejections.len() < KEPT_REJECTIONS {
+            self.rejections.push(Rejection {
+                stream,
+                seq,
+                reason,
+            });
+        }
+    }
+
+    /// Takes a gyro message; rejected ones are counted and change nothing.
+    pub fn on_gyro(&mut self, m: &wire::GyroSample) {
+        self.counters.received += 1;
+        match m.validate(self.last_gyro_ns) {
+            Err(e) => self.reject("gyro", m.seq, e.to_string()),
+            Ok(()) => match gyro_from_wire(m) {
+                Some(g) => {
+                    self.last_gyro_ns = Some(m.time_ns);
+                    self.merger.push_gyro(g);
+                }
+                None => self.reject("gyro", m.seq, "unknown status".into()),
+            },
+        }
+    }
+
+    /// Takes a star message; rejected ones are counted and change nothing.
+    pub fn on_star(&mut self, m: &wire::StarFrame) {
+        self.counters.received += 1;
+        let accepted = m
+            .validate(self.last_star_ns)
+            .map_err(|e| e.to_string())
+            .and_then(|()| star_from_wire(m).ok_or_else(|| "not convertible".to_string()))
+            .and_then(|f| self.merger.push_star(f).map_err(|e| e.to_string()));
+        match accepted {
+            Ok(()) => self.last_star_ns = Some(m.time_ns),
+            Err(reason) => self.reject("star", m.seq, reason),
+        }
+    }
+
+    /// The star stream has ended.
+    pub fn on_star_end(&mut self) {
+        self.merger.close_stars();
+    }
+
+    /// Appends the estimates that are final to `out`.
+    pub fn poll(&mut self, out: &mut Vec<Estimate>) -> Result<(), EstimateError> {
+        self.events.clear();
+        self.merger.drain(&mut self.events)?;
+        self.ekf.process(&self.events, out)
+    }
+
+    /// Gyro samples waiting for the star watermark.
+    pub fn pending(&self) -> usize {
+        self.merger.pending_gyro()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimators::C15;
+    use crate::estimators::ekf::run_ekf;
+    use crate::estimators::events::merge;
+    use crate::scenario::Scenario;
+    use crate::sim::Simulation;
+    use crate::wire::{gyro_to_wire, star_to_wire};
+
+    /// Scripted messages, interleaved as a bus delivers them and with malformed ones mixed in:
+    /// the bad ones are rejected and counted, and the estimates equal the offline EKF's on the
+    /// clean data, bit for bit.
+    #[test]
+    fn filter_node_equals_offline_and_rejects_bad_messages() {
+        let mut s = Scenario::builtin_default();
+        s.duration = 600.0;
+        let d = Simulation::new(s.sim_config().unwrap()).collect_all();
+        let tuning = FilterTuning::default();
+        let (events, _) = merge(&d.gyro, &d.stars).unwrap();
+        let offline = run_ekf::<C15>(&events, tuning).unwrap().estimates;
+
+        let mut node = FilterNode::<C15>::new(tuning);
+        let mut streamed = Vec::new();
+        let mut si = 0;
+        let mut bad = 0;
+        for (k, g) in d.gyro.iter().enumerate() {
+            node.on_gyro(&gyro_to_wire(g));
+            if k == 100 {
+                // NaN rate.
+                let mut m = gyro_to_wire(g);
+                m.angle_increment_rad[1] = f64::NAN;
+                node.on_gyro(&m);
+                bad += 1;
+            }
+            if k == 200 {
+                // Time going backwards.
+                node.on_gyro(&gyro_to_wire(&d.gyro[150]));
+                bad += 1;
+            }
+            // Stars arrive somewhat later than the gyro, in their own order.
+            while si < d.stars.len() && d.stars[si].time.ns() + 3_000_000_000 <= g.time.ns() {
+                node.on_star(&star_to_wire(&d.stars[si]));
+                if si == 40 {
+                    // A non-unit quaternion.
+                    let mut m = star_to_wire(&d.stars[si + 1]);
+                    m.quaternion[3] *= 1.01;
+                    node.on_star(&m);
+                    bad += 1;
+                }
+                si += 1;
+            }
+            node.poll(&mut streamed).unwrap();
+        }
+        for f in &d.stars[si..] {
+            node.on_star(&star_to_wire(f));
+        }
+        node.on_star_end();
+        node.poll(&mut streamed).unwrap();
+        assert_eq!(node.pending(), 0);
+        assert_eq!(node.counters.rejected, bad);
+        assert_eq!(
+            node.counters.received,
+            (d.gyro.len() + d.stars.len()) as u64 + bad
+        );
+        assert_eq!(node.rejections.len(), bad as usize);
+        assert!(
+            node.rejections[0].reason.contains("not finite"),
+            "{:?}",
+            node.rejections
+        );
+        assert!(node.rejections.iter().any(|r| r.reason.contains("norm")));
+        assert_eq!(streamed.len(), offline.len());
+        assert!(
+            streamed == offline,
+            "streamed estimates differ from the offline run"
+        );
+    }
+}
