@@ -30,8 +30,8 @@ pub enum PlotError {
         reason: String,
     },
     /// There is nothing to draw.
-    #[error("no estimate has a truth sample at its epoch")]
-    NoData,
+    #[error("{0}: nothing to plot")]
+    NoData(&'static str),
 }
 
 const SIZE: (u32, u32) = (1600, 1100);
@@ -107,7 +107,9 @@ pub fn attitude_errors(
     let err = draw_err(file);
     let e = errors(estimates, truth);
     if e.is_empty() {
-        return Err(PlotError::NoData);
+        return Err(PlotError::NoData(
+            "no estimate has a truth sample at its epoch",
+        ));
     }
     let k = stride(e.len());
     let pts: Vec<_> = e.iter().step_by(k).collect();
@@ -188,7 +190,7 @@ pub fn calibration(
     fonts();
     let err = draw_err(file);
     if estimates.is_empty() {
-        return Err(PlotError::NoData);
+        return Err(PlotError::NoData("no estimates"));
     }
     let terms = calibration_terms(&truth.filter_target().unwrap_or_else(Matrix3::zeros));
     let k = stride(estimates.len());
@@ -268,7 +270,7 @@ pub fn allan_deviation(
     let err = draw_err(file);
     let rows: Vec<_> = analyses.iter().flat_map(|a| a.allan.iter()).collect();
     if rows.is_empty() {
-        return Err(PlotError::NoData);
+        return Err(PlotError::NoData("no Allan deviation (too few samples)"));
     }
     let (mut t0, mut t1, mut y0, mut y1) = (f64::MAX, 0.0_f64, f64::MAX, 0.0_f64);
     for r in &rows {
@@ -361,7 +363,7 @@ pub fn power_spectrum(
         }
     }
     if f1 <= f0 {
-        return Err(PlotError::NoData);
+        return Err(PlotError::NoData("no spectrum (too few samples)"));
     }
     let root = BitMapBackend::new(file, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|x| err(x.to_string()))?;

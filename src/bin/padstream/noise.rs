@@ -108,8 +108,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .file_name()
         .map(|f| f.to_string_lossy().into_owned())
         .unwrap_or_default();
-    padstream::plot::allan_deviation(&args.out.join("allan.png"), &title, &analyses)?;
-    padstream::plot::power_spectrum(&args.out.join("psd.png"), &title, &analyses, data.tau0)?;
+    // Too little data for a plot is worth a warning, not a failure: the tables are written.
+    use padstream::plot::PlotError;
+    let plots = [
+        padstream::plot::allan_deviation(&args.out.join("allan.png"), &title, &analyses),
+        padstream::plot::power_spectrum(&args.out.join("psd.png"), &title, &analyses, data.tau0),
+    ];
+    for result in plots {
+        match result {
+            Err(PlotError::NoData(what)) => tracing::warn!("plot skipped: {what}"),
+            other => other?,
+        }
+    }
 
     let mut summary = format!("{}\n", data.description);
     let _ = writeln!(
