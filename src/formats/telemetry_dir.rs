@@ -7,7 +7,8 @@ use std::fs::File;
 use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
 
-use crate::formats::csv::{CsvWriter, FileMeta, ReadError, read_csv};
+pub use crate::formats::csv::ReadError;
+use crate::formats::csv::{CsvWriter, FileMeta, read_csv};
 use crate::offline::ProductRow;
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::Simulation;

@@ -2,6 +2,7 @@
 
 mod estimate;
 mod noise;
+mod run;
 mod simulate;
 mod tables;
 
@@ -27,6 +28,8 @@ enum Command {
     Evaluate(estimate::EvaluateArgs),
     /// Plot attitude errors (±1σ/±3σ, starless shaded) and calibration against truth (PNG).
     Plot(estimate::PlotArgs),
+    /// Run a launch file's pipeline (`--offline`: in this process).
+    Run(run::Args),
     /// Gyro noise analysis: Allan deviation, PSD, coefficients, plots, filter config.
     Noise(noise::Args),
     /// Recompute the dissertation's simulated-data tables 6.2, 6.4, 6.5, 6.9–6.12.
@@ -49,6 +52,7 @@ fn main() -> ExitCode {
         Command::Tables(args) => tables::run(args),
         Command::Plot(args) => estimate::run_plot(args),
         Command::Noise(args) => noise::run(args),
+        Command::Run(args) => run::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

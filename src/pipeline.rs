@@ -1,0 +1,195 @@
+//! The offline pipeline of a launch file: the bus pipeline's node logic in one process.
+//!
+//! The replays' messages go through the same wire conversion and validation as on the bus, the
+//! filter node's merge waits for the same star watermark, and the product is written by the same
+//! writer, so `padstream run --offline` is the reference the streamed run must equal byte for
+//! byte. Until the splice nodes land, the product is the EKF stream.
+
+use std::path::{Path, PathBuf};
+
+use padstream_messages::wire;
+use serde_json::json;
+
+use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
+use crate::formats::csv::FileMeta;
+use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry, write_product};
+use crate::launch::{Launch, Source};
+use crate::metrics::{Metrics, in_gaps, metrics};
+use crate::offline::{ProductRow, Source as RowSource};
+use crate::scenario::{Scenario, ScenarioError};
+use crate::sim::{SimData, Simulation};
+use crate::streaming::{Counters, FilterNode};
+use crate::units::ARCSEC;
+use crate::wire::{gyro_to_wire, star_to_wire};
+
+/// The product file of a run, in its output directory.
+pub const PRODUCT_FILE: &str = "product.csv";
+/// The run summary, in its output directory.
+pub const SUMMARY_FILE: &str = "summary.json";
+
+/// Why a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The scenario is unusable.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// The telemetry could not be read.
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    /// The output could not be written.
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    /// The filter failed.
+    #[error("filter: {0}")]
+    Estimate(#[from] EstimateError),
+    /// The summary could not be written.
+    #[error("{path}: {source}")]
+    Summary {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+}
+
+/// What a run produced.
+#[derive(Debug, Clone)]
+pub struct RunOutput {
+    /// The product file.
+    pub product: PathBuf,
+    /// The summary file.
+    pub summary: PathBuf,
+    /// Product rows written.
+    pub rows: usize,
+    /// The filter node's counters.
+    pub filter: Counters,
+}
+
+/// The telemetry of a launch file's source, with truth when simulated.
+pub fn load_source(launch: &Launch) -> Result<(SimData, String), RunError> {
+    match &launch.source {
+        Source::Scenario(path) => {
+            let s = Scenario::from_file(path)?;
+            let epoch = s.epoch.clone();
+            Ok((Simulation::new(s.sim_config()?).collect_all(), epoch))
+        }
+        Source::Data(dir) => {
+            let d = read_telemetry(dir)?;
+            Ok((
+                SimData {
+                    gyro: d.gyro,
+                    stars: d.stars,
+                    truth: d.truth.unwrap_or_default(),
+                    starless: d.starless.unwrap_or_default(),
+                },
+                d.epoch.unwrap_or_default(),
+            ))
+        }
+    }
+}
+
+fn filter<const C: usize>(
+    gyro: &[wire::GyroSample],
+    stars: &[wire::StarFrame],
+    tuning: FilterTuning,
+) -> Result<(Vec<Estimate>, Counters), EstimateError> {
+    let mut node = FilterNode::<C>::new(tuning);
+    for m in stars {
+        node.on_star(m);
+    }
+    node.on_star_end();
+    for m in gyro {
+        node.on_gyro(m);
+    }
+    let mut out = Vec::with_capacity(gyro.len());
+    node.poll(&mut out)?;
+    Ok((out, node.counters))
+}
+
+fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
+    match m {
+        None => serde_json::Value::Null,
+        Some(m) => {
+            let sd = m.std_arcsec();
+            json!({
+                "samples": m.samples,
+                "std_arcsec": {"roll": sd[0], "pitch": sd[1], "yaw": sd[2]},
+                "pointing_arcsec": m.pointing_arcsec(),
+                "rms_arcsec": m.axes.map(|a| a.rms / ARCSEC),
+                "within_one_sigma": m.within_one_sigma,
+            })
+        }
+    }
+}
+
+/// Runs `launch` in one process, writing the product and the summary to `out` (default: the
+/// launch file's `out`).
+pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, RunError> {
+    let out = out.map_or_else(|| launch.out.clone(), Path::to_path_buf);
+    let (data, epoch) = load_source(launch)?;
+    let gyro: Vec<wire::GyroSample> = data.gyro.iter().map(gyro_to_wire).collect();
+    let stars: Vec<wire::StarFrame> = data.stars.iter().map(star_to_wire).collect();
+    let tuning = FilterTuning::default();
+    let (estimates, counters) = if launch.states == 6 {
+        filter::<C6>(&gyro, &stars, tuning)?
+    } else {
+        filter::<C15>(&gyro, &stars, tuning)?
+    };
+    let rows: Vec<ProductRow> = estimates
+        .iter()
+        .map(|e| ProductRow {
+            estimate: *e,
+            source: RowSource::Ekf,
+        })
+        .collect();
+    std::fs::create_dir_all(&out).map_err(|source| RunError::Summary {
+        path: out.clone(),
+        source,
+    })?;
+    let product = out.join(PRODUCT_FILE);
+    let meta = FileMeta {
+        epoch,
+        time_system: "TAI".into(),
+        source: format!(
+            "padstream run, launch `{}`, ekf{}",
+            launch.name, launch.states
+        ),
+        extra: Vec::new(),
+    };
+    write_product(&product, &rows, &meta)?;
+    let truth = (!data.truth.is_empty()).then_some(&data.truth);
+    let whole = truth.and_then(|t| metrics(&estimates, t, |_| true));
+    let gaps = truth.and_then(|t| metrics(&estimates, t, |x| in_gaps(&data.starless, x)));
+    let summary = json!({
+        "launch": launch.name,
+        "launch_file": launch.file.display().to_string(),
+        "filter": format!("ekf{}", launch.states),
+        "gyro_samples": data.gyro.len(),
+        "star_frames": data.stars.len(),
+        "product_rows": rows.len(),
+        "nodes": {
+            "ekf": {
+                "received": counters.received,
+                "rejected": counters.rejected,
+                "dropped": counters.dropped,
+                "published": rows.len(),
+            }
+        },
+        "metrics": {"whole": metrics_json(&whole), "starless": metrics_json(&gaps)},
+    });
+    let summary_path = out.join(SUMMARY_FILE);
+    let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
+    std::fs::write(&summary_path, text + "\n").map_err(|source| RunError::Summary {
+        path: summary_path.clone(),
+        source,
+    })?;
+    Ok(RunOutput {
+        product,
+        summary: summary_path,
+        rows: rows.len(),
+        filter: Counters {
+            published: rows.len() as u64,
+            ..counters
+        },
+    })
+}
