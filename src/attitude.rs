@@ -109,26 +109,9 @@ pub fn to_wire(q: &Quat) -> [f64; 4] {
     [c.i, c.j, c.k, c.w]
 }
 
-/// Why four numbers are not an attitude quaternion.
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-pub enum QuaternionError {
-    /// A component is NaN or infinite.
-    #[error("quaternion component {index} is not finite ({value})")]
-    NotFinite {
-        /// Index in `[x, y, z, w]`.
-        index: usize,
-        /// The offending value.
-        value: f64,
-    },
-    /// The norm differs from 1 by more than the accepted tolerance.
-    #[error("quaternion norm {norm} differs from 1 by more than {tolerance}")]
-    NotUnit {
-        /// The Euclidean norm of the four numbers.
-        norm: f64,
-        /// The tolerance that was applied.
-        tolerance: f64,
-    },
-}
+/// Why four numbers are not an attitude quaternion (the bus contract's own error, so files and
+/// messages report alike).
+pub use padstream_messages::wire::QuaternionError;
 
 /// Reads the wire form `[x, y, z, w]`. A norm within `tolerance` of 1 is renormalised (files
 /// carry ~16 digits, so round-off alone leaves ~1e-15); anything else is rejected, never fixed.
@@ -141,7 +124,7 @@ pub fn from_wire(xyzw: [f64; 4], tolerance: f64) -> Result<Quat, QuaternionError
     let q = nalgebra::Quaternion::new(xyzw[3], xyzw[0], xyzw[1], xyzw[2]);
     let norm = q.norm();
     if (norm - 1.0).abs() > tolerance {
-        return Err(QuaternionError::NotUnit { norm, tolerance });
+        return Err(QuaternionError::NotUnit { norm });
     }
     // Keep the bits of numbers that are unit to round-off, so files round-trip exactly.
     let unit = if (norm - 1.0).abs() <= 4.0 * f64::EPSILON {

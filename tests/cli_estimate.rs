@@ -1,20 +1,10 @@
 //! `padstream estimate`, `evaluate` and `plot` as a user runs them, on a short starless run.
 
+mod common;
+
+use common::{ok, padstream};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn padstream(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("run padstream")
-}
-
-fn ok(o: &Output) -> String {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
 
 /// 1500 s of nominal pointing with a 300 s sun interval from 600 s.
 fn simulated(dir: &Path) -> PathBuf {
@@ -24,7 +14,7 @@ fn simulated(dir: &Path) -> PathBuf {
     let scn = dir.join("short_gap.toml");
     std::fs::write(&scn, text).unwrap();
     let data = dir.join("data");
-    ok(&padstream(&[
+    ok(padstream(&[
         "simulate",
         "--scenario",
         scn.to_str().unwrap(),
@@ -41,7 +31,7 @@ fn estimate_evaluate_and_plot_a_spliced_run() {
     let d = data.to_str().unwrap();
     let ekf = tmp.path().join("ekf15.csv");
     let spliced = tmp.path().join("ekf15_rts15.csv");
-    ok(&padstream(&[
+    ok(padstream(&[
         "estimate",
         "--data",
         d,
@@ -50,7 +40,7 @@ fn estimate_evaluate_and_plot_a_spliced_run() {
         "--out",
         ekf.to_str().unwrap(),
     ]));
-    ok(&padstream(&[
+    ok(padstream(&[
         "estimate",
         "--data",
         d,
@@ -75,7 +65,7 @@ fn estimate_evaluate_and_plot_a_spliced_run() {
         "{spliced_rows} spliced rows for a 300 s gap"
     );
 
-    let table = ok(&padstream(&[
+    let table = ok(padstream(&[
         "evaluate",
         "--data",
         d,
@@ -100,7 +90,7 @@ fn estimate_evaluate_and_plot_a_spliced_run() {
     assert!(pointing("ekf15_rts15") < pointing("ekf15 "), "{table}");
 
     let plots = tmp.path().join("plots");
-    ok(&padstream(&[
+    ok(padstream(&[
         "plot",
         "--data",
         d,

@@ -1,17 +1,13 @@
 //! `padstream simulate` as a user runs it: reproducible files, clear errors on bad scenarios.
 
+mod common;
+
+use common::padstream;
+use std::process::Output;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 const NOMINAL: &str = "launch/scenarios/nominal.toml";
-
-fn padstream(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("run padstream")
-}
 
 /// A short copy of the nominal scenario (600 s) with `edit` applied to its text.
 fn scenario_file(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> PathBuf {

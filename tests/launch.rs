@@ -1,20 +1,11 @@
 //! Launch files: every one in launch/ runs through `padstream run --offline`, and the offline
 //! pipeline's product equals the estimator's on the same data.
 
+mod common;
+
+use common::{ok, padstream};
+
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn padstream(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("run padstream")
-}
-
-fn ok(o: Output) {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
 
 fn data_lines(path: &Path) -> Vec<String> {
     std::fs::read_to_string(path)

@@ -1,8 +1,11 @@
 //! Gyro noise analysis: the dissertation's simulated cases, real data, and the round trip
 //! through the filter configuration.
 
+mod common;
+
+use common::{ok, padstream};
+
 use std::path::Path;
-use std::process::{Command, Output};
 
 use padstream::gyro_model::GyroNoise;
 use padstream::noise::allan::TauGrid;
@@ -10,19 +13,6 @@ use padstream::noise::input::from_samples;
 use padstream::noise::report::analyse;
 use padstream::scenario::Scenario;
 use padstream::sim::Simulation;
-
-fn padstream(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("run padstream")
-}
-
-fn ok(o: Output) -> String {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
 
 /// Cases 1–4 of the dissertation (13 000 s at 10 Hz, chapter 5's noise), three seeds each, the
 /// raw gyro output analysed as `padstream noise` does.
