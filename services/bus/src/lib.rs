@@ -1,0 +1,487 @@
+//! The bus plumbing every padstream service shares (architecture.md: "a small shared bus
+//! helper crate"): nodes isolated by the run prefix, lossless publishers whose blocking has a
+//! timeout, and subscribers that are connected before data flows.
+//!
+//! Why each rule (docs/iceoryx2.md): connections are lazy, so a subscriber must call
+//! `update_connections` after its publisher appeared, or the start of the stream is lost; a
+//! `RetryUntilDelivered` publisher blocked on a dead subscriber stays blocked forever, so the
+//! backpressure handler gives up after [`qos::BACKPRESSURE_TIMEOUT`] and the caller cleans up
+//! dead nodes and counts the drop.
+
+use std::fmt::Debug;
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use padstream_messages::topics::{RunPrefix, Topic, qos};
+
+/// Why a bus operation failed; each names the service.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// A name is not valid for iceoryx2.
+    #[error("invalid name `{name}`: {reason}")]
+    Name {
+        /// The name.
+        name: String,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+    /// Creating the node, a service or a port failed.
+    #[error("{what} `{name}`: {reason}")]
+    Setup {
+        /// Node, service, publisher or subscriber.
+        what: &'static str,
+        /// Its name.
+        name: String,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+    /// Sending failed (including a backpressure timeout: the message is dropped).
+    #[error("send on `{service}`: {reason}")]
+    Send {
+        /// The service.
+        service: String,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+    /// Receiving failed.
+    #[error("receive on `{service}`: {reason}")]
+    Receive {
+        /// The service.
+        service: String,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+    /// The peers did not appear in time.
+    #[error("`{service}`: {found} of {wanted} {role} after {waited:?}")]
+    Timeout {
+        /// The service.
+        service: String,
+        /// `publishers` or `subscribers`.
+        role: &'static str,
+        /// How many were there.
+        found: usize,
+        /// How many were wanted.
+        wanted: usize,
+        /// How long we waited.
+        waited: Duration,
+    },
+}
+
+fn setup<'a>(what: &'static str, name: &'a str) -> impl Fn(String) -> BusError + 'a {
+    move |reason| BusError::Setup {
+        what,
+        name: name.to_string(),
+        reason,
+    }
+}
+
+/// The iceoryx2 configuration of a run: its shared-memory names start with `ps_<prefix>_`, so
+/// runs cannot see (or clean up) each other's resources.
+pub fn run_config(prefix: &RunPrefix) -> Result<Config, BusError> {
+    let mut cfg = Config::global_config().clone();
+    let name = format!("ps_{prefix}_");
+    cfg.global.prefix = FileName::new(name.as_bytes()).map_err(|e| BusError::Name {
+        name: name.clone(),
+        reason: format!("{e:?}"),
+    })?;
+    Ok(cfg)
+}
+
+/// Removes every shared-memory object and iceoryx2 file of run `prefix` (after all its nodes
+/// have ended, or died): what the launcher does at the end of a run. Returns how many were
+/// removed.
+pub fn remove_run_resources(prefix: &RunPrefix) -> usize {
+    let start = format!("ps_{prefix}_");
+    let mut removed = 0;
+    let mut stack = vec![std::path::PathBuf::from("/dev/shm")];
+    let root = Config::global_config().global.root_path().to_string();
+    stack.push(std::path::PathBuf::from(root));
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if e.file_name().to_string_lossy().starts_with(&start)
+                && std::fs::remove_file(&path).is_ok()
+            {
+                removed += 1;
+            }
+        }
+    }
+    removed
+}
+
+/// A process's connection to the bus of one run.
+pub struct Bus {
+    node: Node<ipc::Service>,
+    prefix: RunPrefix,
+}
+
+impl Debug for Bus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Bus({})", self.prefix)
+    }
+}
+
+/// A lossless publisher of one topic.
+pub struct Sender<T: Debug + ZeroCopySend + 'static> {
+    service: PubSubFactory<ipc::Service, T, ()>,
+    publisher: Publisher<ipc::Service, T, ()>,
+    ready: Listener<ipc::Service>,
+    name: String,
+}
+
+/// A subscriber of one topic.
+pub struct Receiver<T: Debug + ZeroCopySend + 'static> {
+    service: PubSubFactory<ipc::Service, T, ()>,
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    ready: Notifier<ipc::Service>,
+    name: String,
+}
+
+impl Bus {
+    /// Joins the run `prefix` as node `name`. Signal handling is left to the caller (the
+    /// services handle SIGTERM themselves, so `kill` works).
+    pub fn join(prefix: &RunPrefix, name: &str) -> Result<Bus, BusError> {
+        let cfg = run_config(prefix)?;
+        let node_name = NodeName::new(name).map_err(|e| BusError::Name {
+            name: name.to_string(),
+            reason: format!("{e:?}"),
+        })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&cfg)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| setup("node", name)(format!("{e:?}")))?;
+        Ok(Bus {
+            node,
+            prefix: prefix.clone(),
+        })
+    }
+
+    fn service<T: Debug + ZeroCopySend + 'static>(
+        &self,
+        topic: Topic,
+        buffer: usize,
+    ) -> Result<(PubSubFactory<ipc::Service, T, ()>, String), BusError> {
+        let name = self.prefix.service(topic);
+        let service_name = ServiceName::new(&name).map_err(|e| BusError::Name {
+            name: name.clone(),
+            reason: format!("{e:?}"),
+        })?;
+        let service = self
+            .node
+            .service_builder(&service_name)
+            .publish_subscribe::<T>()
+            .enable_safe_overflow(qos::SAFE_OVERFLOW)
+            .subscriber_max_buffer_size(buffer)
+            .history_size(qos::HISTORY)
+            .subscriber_max_borrowed_samples(qos::MAX_BORROWED)
+            .max_subscribers(qos::MAX_SUBSCRIBERS)
+            .max_publishers(qos::MAX_PUBLISHERS)
+            .open_or_create()
+            .map_err(|e| setup("service", &name)(format!("{e:?}")))?;
+        Ok((service, name))
+    }
+
+    /// The event service `<service>/ready` on which subscribers announce that they are
+    /// connected: `number_of_subscribers` counts subscribers that exist, not ones that are
+    /// connected, and a publisher that sends before a subscriber connected loses data for it
+    /// once the queue is full (we saw it: the lossless test hung in 4 of 6 runs without this).
+    fn ready_service(
+        &self,
+        name: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, BusError> {
+        let ready = format!("{name}/ready");
+        let service_name = ServiceName::new(&ready).map_err(|e| BusError::Name {
+            name: ready.clone(),
+            reason: format!("{e:?}"),
+        })?;
+        self.node
+            .service_builder(&service_name)
+            .event()
+            .open_or_create()
+            .map_err(|e| setup("event service", &ready)(format!("{e:?}")))
+    }
+
+    /// A lossless publisher of `topic`: it blocks on a full subscriber, for at most
+    /// [`qos::BACKPRESSURE_TIMEOUT`].
+    pub fn sender<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+        buffer: usize,
+    ) -> Result<Sender<T>, BusError> {
+        let (service, name) = self.service::<T>(topic, buffer)?;
+        // The listener exists before the publisher, so a subscriber that saw the publisher can
+        // always reach it.
+        let ready = self
+            .ready_service(&name)?
+            .listener_builder()
+            .create()
+            .map_err(|e| setup("listener", &name)(format!("{e:?}")))?;
+        let publisher = service
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(|info: &BackpressureInfo| {
+                if info.elapsed_time > qos::BACKPRESSURE_TIMEOUT {
+                    BackpressureAction::DiscardDataAndFail
+                } else {
+                    BackpressureAction::Retry
+                }
+            })
+            .create()
+            .map_err(|e| setup("publisher", &name)(format!("{e:?}")))?;
+        Ok(Sender {
+            service,
+            publisher,
+            ready,
+            name,
+        })
+    }
+
+    /// A subscriber of `topic` with a queue of `buffer` messages.
+    pub fn receiver<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+        buffer: usize,
+    ) -> Result<Receiver<T>, BusError> {
+        let (service, name) = self.service::<T>(topic, buffer)?;
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(buffer)
+            .create()
+            .map_err(|e| setup("subscriber", &name)(format!("{e:?}")))?;
+        let ready = self
+            .ready_service(&name)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| setup("notifier", &name)(format!("{e:?}")))?;
+        Ok(Receiver {
+            service,
+            subscriber,
+            ready,
+            name,
+        })
+    }
+
+    /// Removes the resources of dead nodes of this run.
+    pub fn cleanup_dead_nodes(&self) {
+        let _ = self.node.try_cleanup_dead_nodes();
+    }
+}
+
+fn wait_until(
+    count: impl Fn() -> usize,
+    wanted: usize,
+    timeout: Duration,
+    service: &str,
+    role: &'static str,
+) -> Result<(), BusError> {
+    let start = Instant::now();
+    loop {
+        let found = count();
+        if found >= wanted {
+            return Ok(());
+        }
+        if start.elapsed() > timeout {
+            return Err(BusError::Timeout {
+                service: service.to_string(),
+                role,
+                found,
+                wanted,
+                waited: start.elapsed(),
+            });
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
+    /// Waits until `n` subscribers have announced that they are connected (consumers start
+    /// first; without this the start of the stream would be lost).
+    pub fn wait_for_subscribers(&self, n: usize, timeout: Duration) -> Result<(), BusError> {
+        let announced = std::cell::Cell::new(0usize);
+        wait_until(
+            || {
+                if let Ok(k) = self.ready.try_wait(|_| {}) {
+                    announced.set(announced.get() + k as usize);
+                }
+                announced.get()
+            },
+            n,
+            timeout,
+            &self.name,
+            "connected subscribers",
+        )?;
+        self.publisher
+            .update_connections()
+            .map_err(|e| BusError::Send {
+                service: self.name.clone(),
+                reason: format!("{e:?}"),
+            })
+    }
+
+    /// Sends `msg` to every subscriber, blocking while one is full (at most the backpressure
+    /// timeout: then the message is lost for that subscriber and this returns an error).
+    pub fn send(&self, msg: T) -> Result<usize, BusError> {
+        self.publisher.send_copy(msg).map_err(|e| BusError::Send {
+            service: self.name.clone(),
+            reason: format!("{e:?}"),
+        })
+    }
+
+    /// The service name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Subscribers attached now (connected or not).
+    pub fn subscribers(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
+    /// Waits until `n` publishers are attached, connects to them, and tells them so.
+    pub fn wait_for_publishers(&self, n: usize, timeout: Duration) -> Result<(), BusError> {
+        wait_until(
+            || self.service.dynamic_config().number_of_publishers(),
+            n,
+            timeout,
+            &self.name,
+            "publishers",
+        )?;
+        self.connect()?;
+        self.ready.notify().map_err(|e| BusError::Receive {
+            service: self.name.clone(),
+            reason: format!("announcing readiness: {e:?}"),
+        })?;
+        Ok(())
+    }
+
+    /// Connects to publishers that appeared since the last call.
+    pub fn connect(&self) -> Result<(), BusError> {
+        self.subscriber
+            .update_connections()
+            .map_err(|e| BusError::Receive {
+                service: self.name.clone(),
+                reason: format!("{e:?}"),
+            })
+    }
+
+    /// The next message, if one is queued.
+    pub fn try_receive(&self) -> Result<Option<T>, BusError> {
+        match self.subscriber.receive() {
+            Ok(Some(sample)) => Ok(Some(*sample.payload())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(BusError::Receive {
+                service: self.name.clone(),
+                reason: format!("{e:?}"),
+            }),
+        }
+    }
+
+    /// The service name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use padstream_messages::wire::GyroSample;
+
+    fn prefix(tag: &str) -> RunPrefix {
+        RunPrefix::new(&format!("t{}{tag}", std::process::id())).unwrap()
+    }
+
+    fn remove_shm(prefix: &RunPrefix) {
+        remove_run_resources(prefix);
+        let start = format!("ps_{prefix}_");
+        let left = std::fs::read_dir("/dev/shm")
+            .map(|d| {
+                d.flatten()
+                    .filter(|e| e.file_name().to_string_lossy().starts_with(&start))
+                    .count()
+            })
+            .unwrap_or(0);
+        assert_eq!(left, 0, "shared memory of {prefix} left behind");
+    }
+
+    /// A slow subscriber on a small queue gets every message, in order: the publisher blocks.
+    #[test]
+    fn lossless_in_order_with_a_slow_subscriber() {
+        let p = prefix("loss");
+        let n = 2000u64;
+        let sub_prefix = p.clone();
+        let consumer = std::thread::spawn(move || -> Result<Vec<u64>, BusError> {
+            let bus = Bus::join(&sub_prefix, "consumer")?;
+            let rx = bus.receiver::<GyroSample>(Topic::Gyro, 16)?;
+            rx.wait_for_publishers(1, Duration::from_secs(10))?;
+            let mut got = Vec::new();
+            while got.len() < n as usize {
+                match rx.try_receive()? {
+                    Some(m) => {
+                        got.push(m.seq);
+                        if got.len() % 100 == 0 {
+                            std::thread::sleep(Duration::from_millis(2));
+                        }
+                    }
+                    None => std::thread::sleep(Duration::from_micros(50)),
+                }
+            }
+            Ok(got)
+        });
+        let bus = Bus::join(&p, "producer").unwrap();
+        let tx = bus.sender::<GyroSample>(Topic::Gyro, 16).unwrap();
+        tx.wait_for_subscribers(1, Duration::from_secs(10)).unwrap();
+        for seq in 0..n {
+            let delivered = tx
+                .send(GyroSample {
+                    seq,
+                    interval_ns: 1,
+                    ..GyroSample::default()
+                })
+                .unwrap();
+            assert_eq!(delivered, 1);
+        }
+        let got = consumer.join().unwrap().unwrap();
+        assert_eq!(got, (0..n).collect::<Vec<_>>());
+        drop(tx);
+        drop(bus);
+        remove_shm(&p);
+    }
+
+    /// Two runs with different prefixes on the same topic do not see each other.
+    #[test]
+    fn runs_are_isolated_by_prefix() {
+        let (a, b) = (prefix("a"), prefix("b"));
+        let bus_a = Bus::join(&a, "a").unwrap();
+        let bus_b = Bus::join(&b, "b").unwrap();
+        let rx_b = bus_b.receiver::<GyroSample>(Topic::Gyro, 16).unwrap();
+        let tx_a = bus_a.sender::<GyroSample>(Topic::Gyro, 16).unwrap();
+        assert!(
+            tx_a.wait_for_subscribers(1, Duration::from_millis(100))
+                .is_err(),
+            "run a saw run b's subscriber"
+        );
+        assert_eq!(tx_a.send(GyroSample::default()).unwrap(), 0);
+        rx_b.connect().unwrap();
+        assert_eq!(rx_b.try_receive().unwrap(), None);
+        drop((tx_a, rx_b, bus_a, bus_b));
+        remove_shm(&a);
+        remove_shm(&b);
+    }
+}
