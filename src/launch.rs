@@ -60,6 +60,19 @@ pub enum Speed {
     Factor(f64),
 }
 
+/// Reads a speed given on the command line: `max` or a positive factor of real time.
+pub fn parse_speed(text: &str) -> Result<Speed, String> {
+    if text == "max" {
+        return Ok(Speed::Max);
+    }
+    match text.parse::<f64>() {
+        Ok(f) if f.is_finite() && f > 0.0 => Ok(Speed::Factor(f)),
+        _ => Err(format!(
+            "speed `{text}` is neither `max` nor a positive factor"
+        )),
+    }
+}
+
 /// Where a run's telemetry comes from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Source {

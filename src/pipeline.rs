@@ -106,6 +106,37 @@ fn filter<const C: usize>(
     Ok((out, node.counters))
 }
 
+/// The header of a run's product file: the same for the offline and the streamed run.
+pub fn product_meta(launch: &Launch, epoch: &str) -> FileMeta {
+    FileMeta {
+        epoch: epoch.to_string(),
+        time_system: "TAI".into(),
+        source: format!(
+            "padstream run, launch `{}`, ekf{}",
+            launch.name, launch.states
+        ),
+        extra: Vec::new(),
+    }
+}
+
+/// Writes a run's product file from its estimates (the EKF stream until splices land).
+pub fn write_run_product(
+    path: &Path,
+    launch: &Launch,
+    epoch: &str,
+    estimates: &[Estimate],
+) -> Result<usize, RunError> {
+    let rows: Vec<ProductRow> = estimates
+        .iter()
+        .map(|e| ProductRow {
+            estimate: *e,
+            source: RowSource::Ekf,
+        })
+        .collect();
+    write_product(path, &rows, &product_meta(launch, epoch))?;
+    Ok(rows.len())
+}
+
 fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
     match m {
         None => serde_json::Value::Null,
@@ -135,28 +166,12 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
     } else {
         filter::<C15>(&gyro, &stars, tuning)?
     };
-    let rows: Vec<ProductRow> = estimates
-        .iter()
-        .map(|e| ProductRow {
-            estimate: *e,
-            source: RowSource::Ekf,
-        })
-        .collect();
     std::fs::create_dir_all(&out).map_err(|source| RunError::Summary {
         path: out.clone(),
         source,
     })?;
     let product = out.join(PRODUCT_FILE);
-    let meta = FileMeta {
-        epoch,
-        time_system: "TAI".into(),
-        source: format!(
-            "padstream run, launch `{}`, ekf{}",
-            launch.name, launch.states
-        ),
-        extra: Vec::new(),
-    };
-    write_product(&product, &rows, &meta)?;
+    let rows = write_run_product(&product, launch, &epoch, &estimates)?;
     let truth = (!data.truth.is_empty()).then_some(&data.truth);
     let whole = truth.and_then(|t| metrics(&estimates, t, |_| true));
     let gaps = truth.and_then(|t| metrics(&estimates, t, |x| in_gaps(&data.starless, x)));
@@ -166,13 +181,13 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
         "filter": format!("ekf{}", launch.states),
         "gyro_samples": data.gyro.len(),
         "star_frames": data.stars.len(),
-        "product_rows": rows.len(),
+        "product_rows": rows,
         "nodes": {
             "ekf": {
                 "received": counters.received,
                 "rejected": counters.rejected,
                 "dropped": counters.dropped,
-                "published": rows.len(),
+                "published": rows,
             }
         },
         "metrics": {"whole": metrics_json(&whole), "starless": metrics_json(&gaps)},
@@ -186,9 +201,9 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
     Ok(RunOutput {
         product,
         summary: summary_path,
-        rows: rows.len(),
+        rows,
         filter: Counters {
-            published: rows.len() as u64,
+            published: rows as u64,
             ..counters
         },
     })

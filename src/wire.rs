@@ -93,3 +93,23 @@ pub fn estimate_to_wire(
         _reserved: [0; 3],
     }
 }
+
+/// The library form of a validated attitude message (calibration sigma is not on the wire).
+/// The quaternion is taken as sent (validation bounds its norm to 1 ± 1e-9): renormalising
+/// would change its last bits, and the streamed product must equal the offline one exactly.
+pub fn estimate_from_wire(m: &wire::AttitudeEstimate) -> Option<Estimate> {
+    wire::check_quaternion(&m.quaternion).ok()?;
+    let [x, y, z, w] = m.quaternion;
+    Some(Estimate {
+        time: MissionTime(m.time_ns),
+        attitude: nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(w, x, y, z)),
+        attitude_sigma: Vector3::from(m.sigma_rad),
+        calibration: crate::estimators::CalibrationEstimate {
+            bias: Vector3::from(m.bias_rad_s),
+            scale_factor: Vector3::from(m.scale_factor),
+            misalignment: m.misalignment,
+        },
+        calibration_sigma: [0.0; 12],
+        flags: m.flags,
+    })
+}

@@ -106,6 +106,56 @@ impl RunPrefix {
     pub fn as_str(&self) -> &str {
         &self.0
     }
+
+    /// The iceoryx2 global prefix of the run: every shared-memory object and iceoryx2 file of
+    /// the run starts with it.
+    pub fn resource_prefix(&self) -> String {
+        format!("ps_{}_", self.0)
+    }
+}
+
+/// Removes every shared-memory object and iceoryx2 file of run `prefix` (after all its nodes
+/// have ended, or died): what the launcher does at the end of a run. Returns how many were
+/// removed.
+pub fn remove_run_resources(prefix: &RunPrefix) -> usize {
+    let start = prefix.resource_prefix();
+    let mut removed = 0;
+    let root = iceoryx2::prelude::Config::global_config()
+        .global
+        .root_path()
+        .to_string();
+    let mut stack = vec![
+        std::path::PathBuf::from("/dev/shm"),
+        std::path::PathBuf::from(root),
+    ];
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if e.file_name().to_string_lossy().starts_with(&start)
+                && std::fs::remove_file(&path).is_ok()
+            {
+                removed += 1;
+            }
+        }
+    }
+    removed
+}
+
+/// Shared-memory objects of run `prefix` still present in `/dev/shm`.
+pub fn run_shm_objects(prefix: &RunPrefix) -> usize {
+    let start = prefix.resource_prefix();
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with(&start))
+                .count()
+        })
+        .unwrap_or(0)
 }
 
 impl fmt::Display for RunPrefix {

@@ -8,6 +8,8 @@
 //! backpressure handler gives up after [`qos::BACKPRESSURE_TIMEOUT`] and the caller cleans up
 //! dead nodes and counts the drop.
 
+pub mod args;
+
 use std::fmt::Debug;
 use std::time::{Duration, Instant};
 
@@ -82,11 +84,11 @@ fn setup<'a>(what: &'static str, name: &'a str) -> impl Fn(String) -> BusError +
     }
 }
 
-/// The iceoryx2 configuration of a run: its shared-memory names start with `ps_<prefix>_`, so
-/// runs cannot see (or clean up) each other's resources.
+/// The iceoryx2 configuration of a run: its shared-memory names start with
+/// [`RunPrefix::resource_prefix`], so runs cannot see (or clean up) each other's resources.
 pub fn run_config(prefix: &RunPrefix) -> Result<Config, BusError> {
     let mut cfg = Config::global_config().clone();
-    let name = format!("ps_{prefix}_");
+    let name = prefix.resource_prefix();
     cfg.global.prefix = FileName::new(name.as_bytes()).map_err(|e| BusError::Name {
         name: name.clone(),
         reason: format!("{e:?}"),
@@ -94,32 +96,7 @@ pub fn run_config(prefix: &RunPrefix) -> Result<Config, BusError> {
     Ok(cfg)
 }
 
-/// Removes every shared-memory object and iceoryx2 file of run `prefix` (after all its nodes
-/// have ended, or died): what the launcher does at the end of a run. Returns how many were
-/// removed.
-pub fn remove_run_resources(prefix: &RunPrefix) -> usize {
-    let start = format!("ps_{prefix}_");
-    let mut removed = 0;
-    let mut stack = vec![std::path::PathBuf::from("/dev/shm")];
-    let root = Config::global_config().global.root_path().to_string();
-    stack.push(std::path::PathBuf::from(root));
-    while let Some(dir) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for e in entries.flatten() {
-            let path = e.path();
-            if path.is_dir() {
-                stack.push(path);
-            } else if e.file_name().to_string_lossy().starts_with(&start)
-                && std::fs::remove_file(&path).is_ok()
-            {
-                removed += 1;
-            }
-        }
-    }
-    removed
-}
+pub use padstream_messages::topics::remove_run_resources;
 
 /// A process's connection to the bus of one run.
 pub struct Bus {
@@ -396,6 +373,79 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
     pub fn name(&self) -> &str {
         &self.name
     }
+}
+
+/// A node's counters, printed by every service as one JSON line on stdout at its end (the
+/// launcher's counter table reads them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct NodeCounters {
+    /// Messages received.
+    pub received: u64,
+    /// Messages rejected by validation.
+    pub rejected: u64,
+    /// Messages dropped (backpressure timeouts).
+    pub dropped: u64,
+    /// Messages published.
+    pub published: u64,
+}
+
+impl NodeCounters {
+    /// The JSON line `{"node": …, "received": …, …}`.
+    pub fn json_line(&self, node: &str) -> String {
+        format!(
+            "{{\"node\":\"{node}\",\"received\":{},\"rejected\":{},\"dropped\":{},\"published\":{}}}",
+            self.received, self.rejected, self.dropped, self.published
+        )
+    }
+}
+
+/// How a replay runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplaySettings {
+    /// Pace: max, or a factor of real time.
+    pub speed: padstream::launch::Speed,
+    /// Connected subscribers to wait for before sending.
+    pub consumers: usize,
+    /// How long to wait for them.
+    pub timeout: Duration,
+}
+
+/// Publishes `messages` (in mission-time order, `time_of` giving each one's time in ns) on
+/// `data`, paced by mission time, then an `EndOfStream` on `end`; first waits until `consumers`
+/// subscribers of each are connected. Wall-clock pacing lives here and only here.
+pub fn replay<T: Debug + ZeroCopySend + Copy + 'static>(
+    data: &Sender<T>,
+    end: &Sender<padstream_messages::wire::EndOfStream>,
+    messages: &[T],
+    time_of: impl Fn(&T) -> i64,
+    seq_of: impl Fn(&T) -> u64,
+    settings: &ReplaySettings,
+) -> Result<NodeCounters, BusError> {
+    let speed = settings.speed;
+    data.wait_for_subscribers(settings.consumers, settings.timeout)?;
+    end.wait_for_subscribers(settings.consumers, settings.timeout)?;
+    let mut counters = NodeCounters::default();
+    let start = Instant::now();
+    let t0 = messages.first().map_or(0, &time_of);
+    for m in messages {
+        if let padstream::launch::Speed::Factor(f) = speed {
+            let due = Duration::from_secs_f64(((time_of(m) - t0) as f64 * 1e-9 / f).max(0.0));
+            if let Some(wait) = due.checked_sub(start.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        match data.send(*m) {
+            Ok(_) => counters.published += 1,
+            Err(_) => counters.dropped += 1,
+        }
+    }
+    let last = messages.last();
+    end.send(padstream_messages::wire::EndOfStream {
+        messages: counters.published,
+        last_seq: last.map_or(u64::MAX, &seq_of),
+        last_time_ns: last.map_or(0, &time_of),
+    })?;
+    Ok(counters)
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! `padstream`: the command-line front end of the library.
 
 mod estimate;
+mod launch;
 mod noise;
 mod run;
 mod simulate;
@@ -28,6 +29,8 @@ enum Command {
     Evaluate(estimate::EvaluateArgs),
     /// Plot attitude errors (±1σ/±3σ, starless shaded) and calibration against truth (PNG).
     Plot(estimate::PlotArgs),
+    /// Run a launch file's pipeline as separate processes on the iceoryx2 bus.
+    Launch(launch::Args),
     /// Run a launch file's pipeline (`--offline`: in this process).
     Run(run::Args),
     /// Gyro noise analysis: Allan deviation, PSD, coefficients, plots, filter config.
@@ -53,6 +56,7 @@ fn main() -> ExitCode {
         Command::Plot(args) => estimate::run_plot(args),
         Command::Noise(args) => noise::run(args),
         Command::Run(args) => run::run(args),
+        Command::Launch(args) => launch::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

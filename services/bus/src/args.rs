@@ -1,0 +1,45 @@
+//! The command line every service shares.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Arguments common to all nodes.
+#[derive(Debug, Clone, clap::Args)]
+pub struct NodeArgs {
+    /// The launch file of the run.
+    #[arg(long)]
+    pub launch: PathBuf,
+    /// The run's bus prefix (the launcher makes a unique one).
+    #[arg(long)]
+    pub prefix: String,
+    /// Replay speed: `max` or a factor of real time (overrides the launch file).
+    #[arg(long)]
+    pub speed: Option<String>,
+    /// Output directory (overrides the launch file).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Consumers a publisher waits for before it sends.
+    #[arg(long, default_value_t = 1)]
+    pub consumers: usize,
+    /// How long to wait for peers, s.
+    #[arg(long, default_value_t = 30.0)]
+    pub peer_timeout: f64,
+}
+
+impl NodeArgs {
+    /// The peer timeout.
+    pub fn timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.peer_timeout.clamp(0.0, 3600.0))
+    }
+}
+
+/// The replay speed: `--speed` if given, else the launch file's.
+pub fn speed(
+    arg: Option<&str>,
+    launch: padstream::launch::Speed,
+) -> Result<padstream::launch::Speed, String> {
+    match arg {
+        None => Ok(launch),
+        Some(s) => padstream::launch::parse_speed(s),
+    }
+}

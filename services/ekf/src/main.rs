@@ -1,0 +1,172 @@
+//! `padstream-ekf`: the filter node. Subscribes to `<prefix>/gyro` and `<prefix>/star` (and
+//! their ends), validates every message (rejects are counted and logged), merges the streams by
+//! mission time with the star watermark, runs the 6- or 15-state EKF and publishes one estimate
+//! per gyro epoch on `<prefix>/attitude/ekf`, then an end of stream.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use clap::Parser;
+use nalgebra::Vector3;
+use padstream::estimators::{C6, C15, Estimate, FilterTuning};
+use padstream::launch::Launch;
+use padstream::streaming::FilterNode;
+use padstream::wire::estimate_to_wire;
+use padstream_bus::args::NodeArgs;
+use padstream_bus::{Bus, NodeCounters, Receiver, Sender};
+use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
+use padstream_messages::wire::{self, filter_id};
+
+#[derive(Parser)]
+struct Cli {
+    #[command(flatten)]
+    node: NodeArgs,
+}
+
+struct Ports {
+    gyro: Receiver<wire::GyroSample>,
+    star: Receiver<wire::StarFrame>,
+    gyro_end: Receiver<wire::EndOfStream>,
+    star_end: Receiver<wire::EndOfStream>,
+    out: Sender<wire::AttitudeEstimate>,
+    out_end: Sender<wire::EndOfStream>,
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let launch = Launch::from_file(&cli.node.launch)?;
+    let prefix = RunPrefix::new(&cli.node.prefix)?;
+    let bus = Bus::join(&prefix, "ekf")?;
+    let ports = Ports {
+        gyro: bus.receiver(Topic::Gyro, qos::GYRO_BUFFER)?,
+        star: bus.receiver(Topic::Star, qos::STAR_BUFFER)?,
+        gyro_end: bus.receiver(Topic::End(Stream::Gyro), qos::EVENT_BUFFER)?,
+        star_end: bus.receiver(Topic::End(Stream::Star), qos::EVENT_BUFFER)?,
+        out: bus.sender(Topic::AttitudeEkf, qos::ATTITUDE_BUFFER)?,
+        out_end: bus.sender(Topic::End(Stream::AttitudeEkf), qos::EVENT_BUFFER)?,
+    };
+    let timeout = cli.node.timeout();
+    ports.gyro.wait_for_publishers(1, timeout)?;
+    ports.star.wait_for_publishers(1, timeout)?;
+    ports.gyro_end.wait_for_publishers(1, timeout)?;
+    ports.star_end.wait_for_publishers(1, timeout)?;
+    ports
+        .out
+        .wait_for_subscribers(cli.node.consumers, timeout)?;
+    ports
+        .out_end
+        .wait_for_subscribers(cli.node.consumers, timeout)?;
+    let counters = if launch.states == 6 {
+        run::<C6>(&ports)?
+    } else {
+        run::<C15>(&ports)?
+    };
+    println!("{}", counters.json_line("ekf"));
+    Ok(())
+}
+
+fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
+    let mut node = FilterNode::<C>::new(FilterTuning::default());
+    let mut estimates: Vec<Estimate> = Vec::new();
+    // Measured rates of accepted gyro samples, to publish the corrected rate at each epoch.
+    let mut rates: VecDeque<(i64, Vector3<f64>)> = VecDeque::new();
+    let (mut gyro_done, mut star_done) = (false, false);
+    let mut counters = NodeCounters::default();
+    let mut seq = 0u64;
+    let mut last_gyro_ns = None;
+    loop {
+        let mut busy = false;
+        while let Some(m) = p.star.try_receive()? {
+            busy = true;
+            node.on_star(&m);
+        }
+        if !star_done && p.star_end.try_receive()?.is_some() {
+            // Frames published before the end marker may still be queued: drain them first.
+            while let Some(m) = p.star.try_receive()? {
+                node.on_star(&m);
+            }
+            node.on_star_end();
+            star_done = true;
+            busy = true;
+        }
+        for _ in 0..256 {
+            let Some(m) = p.gyro.try_receive()? else {
+                break;
+            };
+            busy = true;
+            let before = node.counters.rejected;
+            node.on_gyro(&m);
+            if node.counters.rejected == before && m.interval_ns > 0 {
+                last_gyro_ns = Some(m.time_ns);
+                let rate = Vector3::from(m.angle_increment_rad) / (m.interval_ns as f64 / 1e9);
+                rates.push_back((m.time_ns, rate));
+            }
+        }
+        if !gyro_done && p.gyro_end.try_receive()?.is_some() {
+            while let Some(m) = p.gyro.try_receive()? {
+                node.on_gyro(&m);
+                if m.interval_ns > 0 {
+                    let rate = Vector3::from(m.angle_increment_rad) / (m.interval_ns as f64 / 1e9);
+                    rates.push_back((m.time_ns, rate));
+                }
+            }
+            gyro_done = true;
+            busy = true;
+        }
+        estimates.clear();
+        node.poll(&mut estimates)?;
+        for e in &estimates {
+            while rates.front().is_some_and(|(t, _)| *t < e.time.ns()) {
+                rates.pop_front();
+            }
+            let measured = rates.front().map_or(Vector3::zeros(), |(_, r)| *r);
+            let c = &e.calibration;
+            let m_hat = nalgebra::Matrix3::new(
+                c.scale_factor.x,
+                c.misalignment[0],
+                c.misalignment[1],
+                c.misalignment[2],
+                c.scale_factor.y,
+                c.misalignment[3],
+                c.misalignment[4],
+                c.misalignment[5],
+                c.scale_factor.z,
+            );
+            let rate = (nalgebra::Matrix3::identity() - m_hat) * (measured - c.bias);
+            let filter = if C == 12 {
+                filter_id::EKF15
+            } else {
+                filter_id::EKF6
+            };
+            match p.out.send(estimate_to_wire(e, seq, filter, &rate)) {
+                Ok(_) => counters.published += 1,
+                Err(err) => {
+                    counters.dropped += 1;
+                    tracing::error!("{err}");
+                }
+            }
+            seq += 1;
+        }
+        if gyro_done && star_done && node.pending() == 0 {
+            break;
+        }
+        if !busy && estimates.is_empty() {
+            std::thread::sleep(Duration::from_micros(50));
+        }
+    }
+    let _ = last_gyro_ns;
+    p.out_end.send(wire::EndOfStream {
+        messages: counters.published,
+        last_seq: seq.wrapping_sub(1),
+        last_time_ns: 0,
+    })?;
+    for r in &node.rejections {
+        tracing::warn!(stream = r.stream, seq = r.seq, reason = %r.reason, "rejected");
+    }
+    counters.received = node.counters.received;
+    counters.rejected = node.counters.rejected;
+    Ok(counters)
+}

@@ -1,0 +1,184 @@
+//! `padstream launch`: runs a launch file's pipeline as separate processes on the bus.
+//!
+//! The launcher makes a unique bus prefix for the run, starts the consumers before the
+//! producers (product, ekf, then the replays, which wait for their subscribers to be
+//! connected), forwards Ctrl-C, waits for every node, prints their counters, removes the run's
+//! shared-memory resources, and fails if a node failed or anything was dropped or rejected.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+
+use anyhow::{Context, bail};
+use padstream::launch::{Launch, NodeKind};
+use padstream_messages::topics::{RunPrefix, remove_run_resources, run_shm_objects};
+use tokio::io::AsyncReadExt;
+use tokio::process::Command;
+
+/// Arguments of `padstream launch`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The launch file.
+    launch: PathBuf,
+    /// Replay speed: `max` or a factor of real time (overrides the launch file).
+    #[arg(long)]
+    speed: Option<String>,
+    /// Output directory (overrides the launch file).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+fn binary(kind: NodeKind) -> &'static str {
+    match kind {
+        NodeKind::GyroReplay => "padstream-gyro-replay",
+        NodeKind::StarReplay => "padstream-star-replay",
+        NodeKind::Ekf => "padstream-ekf",
+        NodeKind::Product => "padstream-product",
+    }
+}
+
+/// Consumers first: a producer waits for its subscribers, so they must exist.
+fn start_order(kind: NodeKind) -> u8 {
+    match kind {
+        NodeKind::Product => 0,
+        NodeKind::Ekf => 1,
+        NodeKind::StarReplay => 2,
+        NodeKind::GyroReplay => 3,
+    }
+}
+
+/// The service binaries live beside this one (cargo builds the workspace's binaries into one
+/// directory).
+fn locate(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the padstream binary")?;
+    let dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    let path = dir.join(name);
+    if !path.exists() {
+        bail!(
+            "{}: service binary not found (build them with `cargo build --workspace`)",
+            path.display()
+        );
+    }
+    Ok(path)
+}
+
+struct Outcome {
+    name: String,
+    code: Option<i32>,
+    counters: Option<serde_json::Value>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let launch = Launch::from_file(&args.launch)?;
+    if let Some(s) = &args.speed {
+        padstream::launch::parse_speed(s).map_err(anyhow::Error::msg)?;
+    }
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    let prefix = RunPrefix::new(&format!("r{}x{nanos}", std::process::id()))?;
+    let mut nodes = launch.nodes.clone();
+    if nodes.is_empty() {
+        bail!("{}: the launch file has no [[node]]", args.launch.display());
+    }
+    nodes.sort_by_key(|n| start_order(n.kind));
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the supervisor")?;
+    let started = std::time::Instant::now();
+    let outcomes = runtime.block_on(async {
+        let mut children = Vec::new();
+        for node in &nodes {
+            let mut cmd = Command::new(locate(binary(node.kind))?);
+            cmd.arg("--launch")
+                .arg(&args.launch)
+                .arg("--prefix")
+                .arg(prefix.as_str())
+                .args(&node.args)
+                .stdout(Stdio::piped())
+                .kill_on_drop(true);
+            if let Some(s) = &args.speed {
+                cmd.arg("--speed").arg(s);
+            }
+            if let Some(o) = &args.out {
+                cmd.arg("--out").arg(o);
+            }
+            let child = cmd
+                .spawn()
+                .with_context(|| format!("starting node `{}`", node.name))?;
+            children.push((node.name.clone(), child));
+        }
+        let waits = children.into_iter().map(|(name, mut child)| async move {
+            let mut stdout = String::new();
+            if let Some(mut out) = child.stdout.take() {
+                let _ = out.read_to_string(&mut stdout).await;
+            }
+            let status = child.wait().await;
+            let counters = stdout
+                .lines()
+                .rev()
+                .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok());
+            Outcome {
+                name,
+                code: status.ok().and_then(|s| s.code()),
+                counters,
+            }
+        });
+        let all = futures_join(waits.collect());
+        tokio::select! {
+            outcomes = all => Ok::<_, anyhow::Error>(outcomes),
+            _ = tokio::signal::ctrl_c() => bail!("interrupted: the run's nodes were stopped"),
+        }
+    });
+    let removed = remove_run_resources(&prefix);
+    let outcomes = outcomes?;
+    println!(
+        "{:<14} {:>5} {:>10} {:>9} {:>8} {:>10}",
+        "node", "exit", "received", "rejected", "dropped", "published"
+    );
+    let mut failed = Vec::new();
+    let mut lost = 0;
+    for o in &outcomes {
+        let c = |k: &str| o.counters.as_ref().and_then(|v| v[k].as_u64()).unwrap_or(0);
+        println!(
+            "{:<14} {:>5} {:>10} {:>9} {:>8} {:>10}",
+            o.name,
+            o.code.map_or("kill".to_string(), |c| c.to_string()),
+            c("received"),
+            c("rejected"),
+            c("dropped"),
+            c("published")
+        );
+        if o.code != Some(0) {
+            failed.push(o.name.clone());
+        }
+        lost += c("dropped") + c("rejected");
+    }
+    tracing::info!(
+        prefix = %prefix,
+        seconds = format!("{:.2}", started.elapsed().as_secs_f64()),
+        removed_resources = removed,
+        left_in_shm = run_shm_objects(&prefix),
+        "run finished"
+    );
+    if !failed.is_empty() {
+        bail!("node(s) failed: {}", failed.join(", "));
+    }
+    if lost > 0 {
+        bail!("{lost} message(s) were dropped or rejected");
+    }
+    Ok(())
+}
+
+/// Awaits all futures, keeping their order.
+async fn futures_join<F: std::future::Future>(futures: Vec<F>) -> Vec<F::Output> {
+    let mut handles = Vec::new();
+    for f in futures {
+        handles.push(Box::pin(f));
+    }
+    let mut out = Vec::with_capacity(handles.len());
+    for h in handles {
+        out.push(h.await);
+    }
+    out
+}
