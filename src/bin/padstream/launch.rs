@@ -108,30 +108,70 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .with_context(|| format!("starting node `{}`", node.name))?;
             children.push((node.name.clone(), child));
         }
-        let waits = children.into_iter().map(|(name, mut child)| async move {
-            let mut stdout = String::new();
-            if let Some(mut out) = child.stdout.take() {
-                let _ = out.read_to_string(&mut stdout).await;
+        // Read each node's stdout (its counters) while it runs.
+        let mut running = Vec::new();
+        for (name, mut child) in children {
+            let stdout = child.stdout.take();
+            let reader = tokio::spawn(async move {
+                let mut text = String::new();
+                if let Some(mut out) = stdout {
+                    let _ = out.read_to_string(&mut text).await;
+                }
+                text
+            });
+            running.push((name, child, reader, None::<Option<i32>>));
+        }
+        // Supervise: when a node fails, stop the others (they would wait for it forever).
+        let mut failing: Option<String> = None;
+        loop {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {
+                    for (_, child, _, _) in running.iter_mut() {
+                        let _ = child.start_kill();
+                    }
+                    bail!("interrupted: the run's nodes were stopped");
+                }
+                _ = tokio::time::sleep(std::time::Duration::from_millis(20)) => {}
             }
-            let status = child.wait().await;
+            for (name, child, _, exit) in running.iter_mut() {
+                if exit.is_none()
+                    && let Ok(Some(status)) = child.try_wait()
+                {
+                    *exit = Some(status.code());
+                    if !status.success() && failing.is_none() {
+                        failing = Some(format!("node `{name}` failed ({status})"));
+                        tracing::error!(node = %name, %status, "node failed; stopping the run");
+                    }
+                }
+            }
+            if failing.is_some() {
+                for (_, child, _, exit) in running.iter_mut() {
+                    if exit.is_none() {
+                        let _ = child.start_kill();
+                    }
+                }
+            }
+            if running.iter().all(|r| r.3.is_some()) {
+                break;
+            }
+        }
+        let mut outcomes = Vec::new();
+        for (name, _, reader, exit) in running {
+            let stdout = reader.await.unwrap_or_default();
             let counters = stdout
                 .lines()
                 .rev()
                 .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok());
-            Outcome {
+            outcomes.push(Outcome {
                 name,
-                code: status.ok().and_then(|s| s.code()),
+                code: exit.flatten(),
                 counters,
-            }
-        });
-        let all = futures_join(waits.collect());
-        tokio::select! {
-            outcomes = all => Ok::<_, anyhow::Error>(outcomes),
-            _ = tokio::signal::ctrl_c() => bail!("interrupted: the run's nodes were stopped"),
+            });
         }
+        Ok::<_, anyhow::Error>((outcomes, failing))
     });
     let removed = remove_run_resources(&prefix);
-    let outcomes = outcomes?;
+    let (outcomes, first_failure) = outcomes?;
     println!(
         "{:<14} {:>5} {:>10} {:>9} {:>8} {:>10}",
         "node", "exit", "received", "rejected", "dropped", "published"
@@ -161,6 +201,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         left_in_shm = run_shm_objects(&prefix),
         "run finished"
     );
+    if let Some(first) = first_failure {
+        bail!("{first}; the other nodes were stopped");
+    }
     if !failed.is_empty() {
         bail!("node(s) failed: {}", failed.join(", "));
     }
@@ -168,17 +211,4 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("{lost} message(s) were dropped or rejected");
     }
     Ok(())
-}
-
-/// Awaits all futures, keeping their order.
-async fn futures_join<F: std::future::Future>(futures: Vec<F>) -> Vec<F::Output> {
-    let mut handles = Vec::new();
-    for f in futures {
-        handles.push(Box::pin(f));
-    }
-    let mut out = Vec::with_capacity(handles.len());
-    for h in handles {
-        out.push(h.await);
-    }
-    out
 }

@@ -1,0 +1,123 @@
+//! The bus pipeline as real processes: streamed == offline byte for byte at any speed, runs
+//! isolated from each other, and a killed node fails the run without leaving shared memory.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::{ok, padstream};
+
+fn offline(out: &Path) -> Vec<u8> {
+    ok(padstream(&[
+        "run",
+        "--offline",
+        "launch/default.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    std::fs::read(out.join("product.csv")).unwrap()
+}
+
+fn launched(out: &Path, speed: &str) -> Vec<u8> {
+    let stdout = ok(padstream(&[
+        "launch",
+        "launch/default.toml",
+        "--speed",
+        speed,
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    // The launcher exits non-zero on any drop or reject; its table shows the counts.
+    assert!(
+        stdout.contains("ekf") && stdout.contains("58000"),
+        "{stdout}"
+    );
+    std::fs::read(out.join("product.csv")).unwrap()
+}
+
+#[test]
+fn streamed_product_equals_offline_at_max_and_at_a_fixed_speed_up() {
+    let tmp = tempfile::tempdir().unwrap();
+    let reference = offline(&tmp.path().join("offline"));
+    // 5800 s of mission time: at 2000× real time the run paces itself over ~2.9 s.
+    for speed in ["max", "2000"] {
+        let product = launched(&tmp.path().join(format!("launch_{speed}")), speed);
+        assert!(
+            product == reference,
+            "speed {speed}: streamed product differs from offline"
+        );
+    }
+}
+
+#[test]
+fn two_pipelines_at_once_do_not_see_each_other() {
+    let tmp = tempfile::tempdir().unwrap();
+    let reference = offline(&tmp.path().join("offline"));
+    let spawn = |name: &str| {
+        Command::new(env!("CARGO_BIN_EXE_padstream"))
+            .args(["launch", "launch/default.toml", "--out"])
+            .arg(tmp.path().join(name))
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (spawn("a"), spawn("b"));
+    for (name, child) in [("a", a), ("b", b)] {
+        let out = child.wait_with_output().unwrap();
+        assert!(
+            out.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let product = std::fs::read(tmp.path().join(name).join("product.csv")).unwrap();
+        assert!(product == reference, "run {name} differs from offline");
+    }
+}
+
+#[test]
+fn a_killed_node_fails_the_run_and_leaves_no_shared_memory() {
+    let tmp = tempfile::tempdir().unwrap();
+    // 10× real time: the run would take ~10 minutes; the ekf is killed after a second.
+    let launcher = Command::new(env!("CARGO_BIN_EXE_padstream"))
+        .args(["launch", "launch/default.toml", "--speed", "10", "--out"])
+        .arg(tmp.path().join("killed"))
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = launcher.id();
+    let pattern = format!("padstream-ekf --launch launch/default.toml --prefix r{pid}x");
+    let mut killed = false;
+    for _ in 0..100 {
+        std::thread::sleep(Duration::from_millis(100));
+        let status = Command::new("pkill")
+            .args(["-9", "-f", &pattern])
+            .status()
+            .unwrap();
+        if status.success() {
+            killed = true;
+            break;
+        }
+    }
+    assert!(killed, "no ekf process of the run was found");
+    let out = launcher.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success(),
+        "the launcher succeeded after a node was killed"
+    );
+    assert!(stderr.contains("node `ekf` failed"), "{stderr}");
+    let prefix = format!("ps_r{pid}x");
+    let left: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .map(|e| e.file_name())
+        .collect();
+    assert!(left.is_empty(), "shared memory left behind: {left:?}");
+}
