@@ -88,6 +88,29 @@ pub fn load_source(launch: &Launch) -> Result<(SimData, String), RunError> {
     }
 }
 
+/// The epoch label of a launch file's source, without loading its data: the scenario's
+/// `epoch`, or the `# epoch = …` header of the gyro file.
+pub fn source_epoch(launch: &Launch) -> Result<String, RunError> {
+    match &launch.source {
+        Source::Scenario(path) => Ok(Scenario::from_file(path)?.epoch),
+        Source::Data(dir) => {
+            let path = dir.join(crate::formats::telemetry_dir::GYRO_FILE);
+            let text = std::fs::read_to_string(&path).map_err(|source| {
+                RunError::Read(ReadError::Io {
+                    file: path.display().to_string(),
+                    source,
+                })
+            })?;
+            Ok(text
+                .lines()
+                .take_while(|l| l.starts_with('#'))
+                .find_map(|l| l.strip_prefix("# epoch = "))
+                .unwrap_or_default()
+                .to_string())
+        }
+    }
+}
+
 fn filter<const C: usize>(
     gyro: &[wire::GyroSample],
     stars: &[wire::StarFrame],
@@ -153,6 +176,38 @@ fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
     }
 }
 
+/// Writes `summary.json` to `out`: the run, its inputs, the product rows, the nodes' counters
+/// (`nodes`, by node name) and, when the source has truth, the metrics over the whole run and
+/// over the starless samples. The offline run and the launcher write the same summary.
+pub fn write_summary(
+    out: &Path,
+    launch: &Launch,
+    data: &SimData,
+    estimates: &[Estimate],
+    nodes: serde_json::Value,
+) -> Result<PathBuf, RunError> {
+    let truth = (!data.truth.is_empty()).then_some(&data.truth);
+    let whole = truth.and_then(|t| metrics(estimates, t, |_| true));
+    let gaps = truth.and_then(|t| metrics(estimates, t, |x| in_gaps(&data.starless, x)));
+    let summary = json!({
+        "launch": launch.name,
+        "launch_file": launch.file.display().to_string(),
+        "filter": format!("ekf{}", launch.states),
+        "gyro_samples": data.gyro.len(),
+        "star_frames": data.stars.len(),
+        "product_rows": estimates.len(),
+        "nodes": nodes,
+        "metrics": {"whole": metrics_json(&whole), "starless": metrics_json(&gaps)},
+    });
+    let path = out.join(SUMMARY_FILE);
+    let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
+    std::fs::write(&path, text + "\n").map_err(|source| RunError::Summary {
+        path: path.clone(),
+        source,
+    })?;
+    Ok(path)
+}
+
 /// Runs `launch` in one process, writing the product and the summary to `out` (default: the
 /// launch file's `out`).
 pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, RunError> {
@@ -172,32 +227,15 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
     })?;
     let product = out.join(PRODUCT_FILE);
     let rows = write_run_product(&product, launch, &epoch, &estimates)?;
-    let truth = (!data.truth.is_empty()).then_some(&data.truth);
-    let whole = truth.and_then(|t| metrics(&estimates, t, |_| true));
-    let gaps = truth.and_then(|t| metrics(&estimates, t, |x| in_gaps(&data.starless, x)));
-    let summary = json!({
-        "launch": launch.name,
-        "launch_file": launch.file.display().to_string(),
-        "filter": format!("ekf{}", launch.states),
-        "gyro_samples": data.gyro.len(),
-        "star_frames": data.stars.len(),
-        "product_rows": rows,
-        "nodes": {
-            "ekf": {
-                "received": counters.received,
-                "rejected": counters.rejected,
-                "dropped": counters.dropped,
-                "published": rows,
-            }
-        },
-        "metrics": {"whole": metrics_json(&whole), "starless": metrics_json(&gaps)},
+    let nodes = json!({
+        "ekf": {
+            "received": counters.received,
+            "rejected": counters.rejected,
+            "dropped": counters.dropped,
+            "published": rows,
+        }
     });
-    let summary_path = out.join(SUMMARY_FILE);
-    let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
-    std::fs::write(&summary_path, text + "\n").map_err(|source| RunError::Summary {
-        path: summary_path.clone(),
-        source,
-    })?;
+    let summary_path = write_summary(&out, launch, &data, &estimates, nodes)?;
     Ok(RunOutput {
         product,
         summary: summary_path,

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use padstream::launch::Launch;
-use padstream::pipeline::{PRODUCT_FILE, load_source, write_run_product};
+use padstream::pipeline::{PRODUCT_FILE, source_epoch, write_run_product};
 use padstream::wire::estimate_from_wire;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::{Bus, NodeCounters};
@@ -67,7 +67,7 @@ fn main() -> anyhow::Result<()> {
     let out = cli.node.out.clone().unwrap_or_else(|| launch.out.clone());
     std::fs::create_dir_all(&out)?;
     // The epoch label of the source, as the offline run writes it.
-    let (_, epoch) = load_source(&launch)?;
+    let epoch = source_epoch(&launch)?;
     counters.published =
         write_run_product(&out.join(PRODUCT_FILE), &launch, &epoch, &estimates)? as u64;
     println!("{}", counters.json_line("product"));

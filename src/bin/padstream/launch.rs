@@ -9,7 +9,10 @@ use std::path::{Path, PathBuf};
 use std::process::Stdio;
 
 use anyhow::{Context, bail};
+use padstream::formats::csv::read_csv;
 use padstream::launch::{Launch, NodeKind};
+use padstream::offline::ProductRow;
+use padstream::pipeline::{PRODUCT_FILE, load_source, write_summary};
 use padstream_messages::topics::{RunPrefix, remove_run_resources, run_shm_objects};
 use tokio::io::AsyncReadExt;
 use tokio::process::Command;
@@ -201,6 +204,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         left_in_shm = run_shm_objects(&prefix),
         "run finished"
     );
+    if first_failure.is_none() && failed.is_empty() {
+        // The run summary: every node's counters and, with truth, the metrics.
+        let out = args.out.clone().unwrap_or_else(|| launch.out.clone());
+        let nodes: serde_json::Map<String, serde_json::Value> = outcomes
+            .iter()
+            .map(|o| (o.name.clone(), o.counters.clone().unwrap_or_default()))
+            .collect();
+        let rows = read_csv::<ProductRow>(&out.join(PRODUCT_FILE))?.records;
+        let estimates: Vec<_> = rows.iter().map(|r| r.estimate).collect();
+        let (data, _) = load_source(&launch)?;
+        let summary = write_summary(&out, &launch, &data, &estimates, nodes.into())?;
+        tracing::info!(summary = %summary.display(), "run summary written");
+    }
     if let Some(first) = first_failure {
         bail!("{first}; the other nodes were stopped");
     }
