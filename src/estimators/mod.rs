@@ -95,6 +95,13 @@ pub struct CalibrationEstimate {
 }
 
 impl CalibrationEstimate {
+    /// The corrected body rate `(I − M̂)(ω̃ − b̂)` of a measured rate (rad/s), eq. 2.34.
+    pub fn corrected_rate(&self, measured: &Vector3<f64>) -> Vector3<f64> {
+        let t = self.terms();
+        let m_hat = nalgebra::Matrix3::new(t[0], t[3], t[4], t[5], t[1], t[6], t[7], t[8], t[2]);
+        (nalgebra::Matrix3::identity() - m_hat) * (measured - self.bias)
+    }
+
     /// `[kx, ky, kz, mxy, mxz, myx, myz, mzx, mzy]`, the order of
     /// [`crate::gyro_model::calibration_terms`].
     pub fn terms(&self) -> [f64; 9] {

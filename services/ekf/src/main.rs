@@ -76,7 +76,6 @@ fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
     let (mut gyro_done, mut star_done) = (false, false);
     let mut counters = NodeCounters::default();
     let mut seq = 0u64;
-    let mut last_gyro_ns = None;
     loop {
         let mut busy = false;
         while let Some(m) = p.star.try_receive()? {
@@ -92,26 +91,26 @@ fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
             star_done = true;
             busy = true;
         }
+        // Accepted samples' measured rates are kept to publish the corrected rate.
+        let mut take = |m: &wire::GyroSample, node: &mut FilterNode<C>| {
+            let before = node.counters.rejected;
+            node.on_gyro(m);
+            if node.counters.rejected == before {
+                let rate = Vector3::from(m.angle_increment_rad) / (m.interval_ns as f64 / 1e9);
+                rates.push_back((m.time_ns, rate));
+            }
+        };
         for _ in 0..256 {
             let Some(m) = p.gyro.try_receive()? else {
                 break;
             };
             busy = true;
-            let before = node.counters.rejected;
-            node.on_gyro(&m);
-            if node.counters.rejected == before && m.interval_ns > 0 {
-                last_gyro_ns = Some(m.time_ns);
-                let rate = Vector3::from(m.angle_increment_rad) / (m.interval_ns as f64 / 1e9);
-                rates.push_back((m.time_ns, rate));
-            }
+            take(&m, &mut node);
         }
         if !gyro_done && p.gyro_end.try_receive()?.is_some() {
+            // Samples published before the end marker may still be queued: drain them first.
             while let Some(m) = p.gyro.try_receive()? {
-                node.on_gyro(&m);
-                if m.interval_ns > 0 {
-                    let rate = Vector3::from(m.angle_increment_rad) / (m.interval_ns as f64 / 1e9);
-                    rates.push_back((m.time_ns, rate));
-                }
+                take(&m, &mut node);
             }
             gyro_done = true;
             busy = true;
@@ -123,19 +122,7 @@ fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
                 rates.pop_front();
             }
             let measured = rates.front().map_or(Vector3::zeros(), |(_, r)| *r);
-            let c = &e.calibration;
-            let m_hat = nalgebra::Matrix3::new(
-                c.scale_factor.x,
-                c.misalignment[0],
-                c.misalignment[1],
-                c.misalignment[2],
-                c.scale_factor.y,
-                c.misalignment[3],
-                c.misalignment[4],
-                c.misalignment[5],
-                c.scale_factor.z,
-            );
-            let rate = (nalgebra::Matrix3::identity() - m_hat) * (measured - c.bias);
+            let rate = e.calibration.corrected_rate(&measured);
             let filter = if C == 12 {
                 filter_id::EKF15
             } else {
@@ -157,7 +144,6 @@ fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
             std::thread::sleep(Duration::from_micros(50));
         }
     }
-    let _ = last_gyro_ns;
     p.out_end.send(wire::EndOfStream {
         messages: counters.published,
         last_seq: seq.wrapping_sub(1),
