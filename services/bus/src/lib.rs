@@ -448,6 +448,55 @@ pub fn replay<T: Debug + ZeroCopySend + Copy + 'static>(
     Ok(counters)
 }
 
+#[derive(clap::Parser)]
+struct ReplayCli {
+    #[command(flatten)]
+    node: args::NodeArgs,
+}
+
+/// A whole replay node: parses the command line, loads the run's telemetry, publishes
+/// `pick(telemetry)` on `topic` paced by mission time, ends it on `end`, and prints the
+/// counters line. The gyro and star replays are this with their own topic and messages.
+pub fn replay_node<T: Debug + ZeroCopySend + Copy + 'static>(
+    name: &str,
+    topic: Topic,
+    end_stream: padstream_messages::topics::Stream,
+    buffer: usize,
+    pick: fn(&padstream::sim::SimData) -> Vec<T>,
+    time_of: fn(&T) -> i64,
+    seq_of: fn(&T) -> u64,
+) -> Result<(), String> {
+    use clap::Parser;
+    let cli = ReplayCli::parse();
+    let launch =
+        padstream::launch::Launch::from_file(&cli.node.launch).map_err(|e| e.to_string())?;
+    let speed = args::speed(cli.node.speed.as_deref(), launch.speed)?;
+    let prefix = RunPrefix::new(&cli.node.prefix).map_err(|e| e.to_string())?;
+    let bus = Bus::join(&prefix, name).map_err(|e| e.to_string())?;
+    let data = bus.sender(topic, buffer).map_err(|e| e.to_string())?;
+    let end = bus
+        .sender(Topic::End(end_stream), qos::EVENT_BUFFER)
+        .map_err(|e| e.to_string())?;
+    let (source, _) = padstream::pipeline::load_source(&launch)
+        .map_err(|e| format!("loading the run's telemetry: {e}"))?;
+    let messages = pick(&source);
+    let counters = replay(
+        &data,
+        &end,
+        &messages,
+        time_of,
+        seq_of,
+        &ReplaySettings {
+            speed,
+            consumers: cli.node.consumers,
+            timeout: cli.node.timeout(),
+        },
+    )
+    .map_err(|e| e.to_string())?;
+    println!("{}", counters.json_line(name));
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
