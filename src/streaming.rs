@@ -43,6 +43,8 @@ pub struct FilterNode<const C: usize> {
     last_gyro_ns: Option<i64>,
     last_star_ns: Option<i64>,
     events: Vec<Event>,
+    /// Measured rates of accepted gyro samples not yet matched with an estimate.
+    rates: std::collections::VecDeque<(i64, nalgebra::Vector3<f64>)>,
     /// Counters of the inputs.
     pub counters: Counters,
     /// The most recent rejections (the first 100 are kept).
@@ -60,6 +62,7 @@ impl<const C: usize> FilterNode<C> {
             last_gyro_ns: None,
             last_star_ns: None,
             events: Vec::new(),
+            rates: std::collections::VecDeque::new(),
             counters: Counters::default(),
             rejections: Vec::new(),
         }
@@ -84,6 +87,10 @@ impl<const C: usize> FilterNode<C> {
             Ok(()) => match gyro_from_wire(m) {
                 Some(g) => {
                     self.last_gyro_ns = Some(m.time_ns);
+                    self.rates.push_back((
+                        m.time_ns,
+                        g.angle_increment_rad / (g.interval_ns as f64 / 1e9),
+                    ));
                     self.merger.push_gyro(g);
                 }
                 None => self.reject("gyro", m.seq, "unknown status".into()),
@@ -115,6 +122,27 @@ impl<const C: usize> FilterNode<C> {
         self.events.clear();
         self.merger.drain(&mut self.events)?;
         self.ekf.process(&self.events, out)
+    }
+
+    /// As [`FilterNode::poll`], each estimate with the corrected body rate `(I − M̂)(ω̃ − b̂)`
+    /// of its gyro sample (rad/s), as the attitude message carries it.
+    pub fn poll_with_rates(
+        &mut self,
+        out: &mut Vec<(Estimate, nalgebra::Vector3<f64>)>,
+    ) -> Result<(), EstimateError> {
+        let mut estimates = Vec::new();
+        self.poll(&mut estimates)?;
+        for e in estimates {
+            while self.rates.front().is_some_and(|(t, _)| *t < e.time.ns()) {
+                self.rates.pop_front();
+            }
+            let measured = self
+                .rates
+                .front()
+                .map_or(nalgebra::Vector3::zeros(), |(_, r)| *r);
+            out.push((e, e.calibration.corrected_rate(&measured)));
+        }
+        Ok(())
     }
 
     /// Gyro samples waiting for the star watermark.

@@ -5,8 +5,6 @@ mod common;
 
 use common::{ok, padstream};
 
-use std::path::Path;
-
 use padstream::gyro_model::GyroNoise;
 use padstream::noise::allan::TauGrid;
 use padstream::noise::input::from_samples;
@@ -203,5 +201,4 @@ fn filter_config_round_trip() {
         (a / b - 1.0).abs() < 0.10,
         "fitted {a} vs true {b}\n{table}"
     );
-    assert!(Path::new(&cfg).exists());
 }

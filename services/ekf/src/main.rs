@@ -3,12 +3,10 @@
 //! mission time with the star watermark, runs the 6- or 15-state EKF and publishes one estimate
 //! per gyro epoch on `<prefix>/attitude/ekf`, then an end of stream.
 
-use std::collections::VecDeque;
 use std::time::Duration;
 
 use clap::Parser;
-use nalgebra::Vector3;
-use padstream::estimators::{C6, C15, Estimate, FilterTuning};
+use padstream::estimators::{C6, C15, FilterTuning};
 use padstream::launch::Launch;
 use padstream::streaming::FilterNode;
 use padstream::wire::estimate_to_wire;
@@ -70,9 +68,7 @@ fn main() -> anyhow::Result<()> {
 
 fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
     let mut node = FilterNode::<C>::new(FilterTuning::default());
-    let mut estimates: Vec<Estimate> = Vec::new();
-    // Measured rates of accepted gyro samples, to publish the corrected rate at each epoch.
-    let mut rates: VecDeque<(i64, Vector3<f64>)> = VecDeque::new();
+    let mut estimates = Vec::new();
     let (mut gyro_done, mut star_done) = (false, false);
     let mut counters = NodeCounters::default();
     let mut seq = 0u64;
@@ -91,44 +87,30 @@ fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
             star_done = true;
             busy = true;
         }
-        // Accepted samples' measured rates are kept to publish the corrected rate.
-        let mut take = |m: &wire::GyroSample, node: &mut FilterNode<C>| {
-            let before = node.counters.rejected;
-            node.on_gyro(m);
-            if node.counters.rejected == before {
-                let rate = Vector3::from(m.angle_increment_rad) / (m.interval_ns as f64 / 1e9);
-                rates.push_back((m.time_ns, rate));
-            }
-        };
         for _ in 0..256 {
             let Some(m) = p.gyro.try_receive()? else {
                 break;
             };
             busy = true;
-            take(&m, &mut node);
+            node.on_gyro(&m);
         }
         if !gyro_done && p.gyro_end.try_receive()?.is_some() {
             // Samples published before the end marker may still be queued: drain them first.
             while let Some(m) = p.gyro.try_receive()? {
-                take(&m, &mut node);
+                node.on_gyro(&m);
             }
             gyro_done = true;
             busy = true;
         }
         estimates.clear();
-        node.poll(&mut estimates)?;
-        for e in &estimates {
-            while rates.front().is_some_and(|(t, _)| *t < e.time.ns()) {
-                rates.pop_front();
-            }
-            let measured = rates.front().map_or(Vector3::zeros(), |(_, r)| *r);
-            let rate = e.calibration.corrected_rate(&measured);
+        node.poll_with_rates(&mut estimates)?;
+        for (e, rate) in &estimates {
             let filter = if C == 12 {
                 filter_id::EKF15
             } else {
                 filter_id::EKF6
             };
-            match p.out.send(estimate_to_wire(e, seq, filter, &rate)) {
+            match p.out.send(estimate_to_wire(e, seq, filter, rate)) {
                 Ok(_) => counters.published += 1,
                 Err(err) => {
                     counters.dropped += 1;
