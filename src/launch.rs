@@ -8,6 +8,7 @@
 //! out = "out/default"
 //! [source]
 //! scenario = "scenarios/starless_800.toml"   # relative to the launch file; or data = "DIR"
+//! # duration = 300.0          # optional: simulate this many s instead of the scenario's own
 //! [filter]
 //! states = 15                   # 6 or 15
 //! [[node]]
@@ -126,6 +127,7 @@ pub struct NodeSpec {
 struct RawSource {
     scenario: Option<PathBuf>,
     data: Option<PathBuf>,
+    duration: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -170,6 +172,9 @@ pub struct Launch {
     pub out: PathBuf,
     /// Telemetry source.
     pub source: Source,
+    /// Mission seconds to simulate of a scenario source (`[source] duration`), in place of the
+    /// scenario's own duration; e.g. a short run for a real-time benchmark.
+    pub duration: Option<f64>,
     /// Filter states: 6 or 15.
     pub states: u8,
     /// The nodes.
@@ -219,6 +224,21 @@ impl Launch {
                 ));
             }
         };
+        let duration = raw.source.duration;
+        if let Some(d) = duration {
+            if !(d.is_finite() && d > 0.0) {
+                return Err(invalid(
+                    "source.duration",
+                    format!("{d} is not a positive number of seconds"),
+                ));
+            }
+            if matches!(source, Source::Data(_)) {
+                return Err(invalid(
+                    "source.duration",
+                    "only a scenario source has a duration to override".into(),
+                ));
+            }
+        }
         let states = raw.filter.map_or(15, |f| f.states);
         if states != 6 && states != 15 {
             return Err(invalid("filter.states", format!("{states} is not 6 or 15")));
@@ -236,6 +256,7 @@ impl Launch {
             speed,
             out: raw.out,
             source,
+            duration,
             states,
             nodes: raw.node,
             file: path.to_path_buf(),
@@ -275,6 +296,12 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("exactly one"), "{e}");
+        let short = parse(&(GOOD.to_string() + "duration = 300.0\n")).unwrap();
+        assert_eq!(short.duration, Some(300.0));
+        let e = parse(&(GOOD.to_string() + "duration = -1.0\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("source.duration"), "{e}");
         let e = parse(&GOOD.replace("out =", "ouput ="))
             .unwrap_err()
             .to_string();

@@ -16,6 +16,7 @@ pub mod attitude;
 pub mod estimators;
 pub mod formats;
 pub mod gyro_model;
+pub mod latency;
 pub mod launch;
 pub mod metrics;
 pub mod noise;

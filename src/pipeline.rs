@@ -65,27 +65,43 @@ pub struct RunOutput {
     pub filter: Counters,
 }
 
+/// The scenario of a launch file's source with the launch file's `duration` applied, or `None`
+/// for a telemetry directory.
+pub fn launch_scenario(launch: &Launch) -> Result<Option<Scenario>, RunError> {
+    match &launch.source {
+        Source::Scenario(path) => Ok(Some(scenario_file(launch, path)?)),
+        Source::Data(_) => Ok(None),
+    }
+}
+
+fn scenario_file(launch: &Launch, path: &Path) -> Result<Scenario, RunError> {
+    let mut s = Scenario::from_file(path)?;
+    if let Some(d) = launch.duration {
+        s.duration = d;
+    }
+    Ok(s)
+}
+
 /// The telemetry of a launch file's source, with truth when simulated.
 pub fn load_source(launch: &Launch) -> Result<(SimData, String), RunError> {
-    match &launch.source {
+    let dir = match &launch.source {
         Source::Scenario(path) => {
-            let s = Scenario::from_file(path)?;
+            let s = scenario_file(launch, path)?;
             let epoch = s.epoch.clone();
-            Ok((Simulation::new(s.sim_config()?).collect_all(), epoch))
+            return Ok((Simulation::new(s.sim_config()?).collect_all(), epoch));
         }
-        Source::Data(dir) => {
-            let d = read_telemetry(dir)?;
-            Ok((
-                SimData {
-                    gyro: d.gyro,
-                    stars: d.stars,
-                    truth: d.truth.unwrap_or_default(),
-                    starless: d.starless.unwrap_or_default(),
-                },
-                d.epoch.unwrap_or_default(),
-            ))
-        }
-    }
+        Source::Data(dir) => dir,
+    };
+    let d = read_telemetry(dir)?;
+    Ok((
+        SimData {
+            gyro: d.gyro,
+            stars: d.stars,
+            truth: d.truth.unwrap_or_default(),
+            starless: d.starless.unwrap_or_default(),
+        },
+        d.epoch.unwrap_or_default(),
+    ))
 }
 
 /// The epoch label of a launch file's source, without loading its data: the scenario's

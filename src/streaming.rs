@@ -25,7 +25,7 @@ pub struct Counters {
 /// A rejected message: which stream, its sequence number and why.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Rejection {
-    /// `gyro` or `star`.
+    /// `gyro`, `star` or `star watermark`.
     pub stream: &'static str,
     /// The message's sequence number.
     pub seq: u64,
@@ -42,6 +42,7 @@ pub struct FilterNode<const C: usize> {
     ekf: EkfStream<C>,
     last_gyro_ns: Option<i64>,
     last_star_ns: Option<i64>,
+    last_watermark_ns: Option<i64>,
     events: Vec<Event>,
     /// Measured rates of accepted gyro samples not yet matched with an estimate.
     rates: std::collections::VecDeque<(i64, nalgebra::Vector3<f64>)>,
@@ -61,6 +62,7 @@ impl<const C: usize> FilterNode<C> {
             ekf: EkfStream::new(tuning),
             last_gyro_ns: None,
             last_star_ns: None,
+            last_watermark_ns: None,
             events: Vec::new(),
             rates: std::collections::VecDeque::new(),
             counters: Counters::default(),
@@ -109,6 +111,20 @@ impl<const C: usize> FilterNode<C> {
         match accepted {
             Ok(()) => self.last_star_ns = Some(m.time_ns),
             Err(reason) => self.reject("star", m.seq, reason),
+        }
+    }
+
+    /// Takes a star watermark (no frame stamped before it will come); a rejected one (going
+    /// back) is counted and changes nothing.
+    pub fn on_star_watermark(&mut self, m: &wire::Watermark) {
+        self.counters.received += 1;
+        match m.validate(self.last_watermark_ns) {
+            Ok(()) => {
+                self.last_watermark_ns = Some(m.time_ns);
+                self.merger
+                    .advance_stars(crate::time::MissionTime(m.time_ns));
+            }
+            Err(e) => self.reject("star watermark", m.seq, e.to_string()),
         }
     }
 

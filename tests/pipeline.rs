@@ -1,5 +1,6 @@
 //! The bus pipeline as real processes: streamed == offline byte for byte at any speed, runs
-//! isolated from each other, and a killed node fails the run without leaving shared memory.
+//! isolated from each other, and a killed node or Ctrl-C fails the run without leaving shared
+//! memory.
 
 mod common;
 
@@ -120,4 +121,67 @@ fn a_killed_node_fails_the_run_and_leaves_no_shared_memory() {
         .map(|e| e.file_name())
         .collect();
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
+}
+
+/// Ctrl-C (SIGINT) to the launcher stops the run: it exits non-zero saying so, its nodes are
+/// gone and no shared memory of the run is left.
+#[test]
+fn ctrl_c_stops_the_run_and_cleans_up() {
+    let tmp = tempfile::tempdir().unwrap();
+    // 10× real time: the run would take ~10 minutes.
+    let launcher = Command::new(env!("CARGO_BIN_EXE_padstream"))
+        .args(["launch", "launch/default.toml", "--speed", "10", "--out"])
+        .arg(tmp.path().join("interrupted"))
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = launcher.id();
+    let nodes = format!("prefix r{pid}x");
+    let running = || {
+        Command::new("pgrep")
+            .args(["-f", &nodes])
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).lines().count())
+            .unwrap_or(0)
+    };
+    let mut started = false;
+    for _ in 0..100 {
+        std::thread::sleep(Duration::from_millis(100));
+        if running() == 4 {
+            started = true;
+            break;
+        }
+    }
+    assert!(started, "the run's four nodes did not start");
+    // Let them connect and start streaming.
+    std::thread::sleep(Duration::from_secs(2));
+    let status = Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = launcher.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "the launcher succeeded after Ctrl-C");
+    assert!(stderr.contains("interrupted"), "{stderr}");
+    // The nodes are killed before the launcher exits; give the kernel a moment to reap them.
+    let mut left = running();
+    for _ in 0..50 {
+        if left == 0 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        left = running();
+    }
+    assert_eq!(left, 0, "nodes of the run are still running");
+    let prefix = format!("ps_r{pid}x");
+    let shm: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .map(|e| e.file_name())
+        .collect();
+    assert!(shm.is_empty(), "shared memory left behind: {shm:?}");
 }

@@ -25,6 +25,8 @@ pub enum Topic {
     Health,
     /// [`crate::wire::EndOfStream`] of a data stream.
     End(Stream),
+    /// [`crate::wire::Watermark`]s of a data stream.
+    Watermark(Stream),
 }
 
 /// The data streams that end with an [`crate::wire::EndOfStream`].
@@ -52,6 +54,9 @@ impl Topic {
             Topic::End(Stream::Gyro) => "gyro/end",
             Topic::End(Stream::Star) => "star/end",
             Topic::End(Stream::AttitudeEkf) => "attitude/ekf/end",
+            Topic::Watermark(Stream::Gyro) => "gyro/watermark",
+            Topic::Watermark(Stream::Star) => "star/watermark",
+            Topic::Watermark(Stream::AttitudeEkf) => "attitude/ekf/watermark",
         }
     }
 }

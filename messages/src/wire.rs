@@ -651,6 +651,46 @@ impl NodeHealth {
     }
 }
 
+/// A stream's promise about the past: every message of the stream stamped before `time_ns` has
+/// been published. A paced star replay sends one at every gyro period between its frames, so the
+/// filter can finish a gyro epoch without waiting for the next frame (1 Hz) to show that none
+/// came in between. Topic `<prefix>/<stream>/watermark`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("padstream/Watermark/v1")]
+pub struct Watermark {
+    /// Mission time, ns: no message stamped earlier will follow.
+    pub time_ns: i64,
+    /// Publisher's sequence number.
+    pub seq: u64,
+}
+
+/// Why a [`Watermark`] is rejected.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum WatermarkError {
+    /// A watermark may not go back.
+    #[error("watermark {time_ns} ns is before the previous one, {previous_ns} ns")]
+    Decreasing {
+        /// The previous watermark.
+        previous_ns: i64,
+        /// This one.
+        time_ns: i64,
+    },
+}
+
+impl Watermark {
+    /// Checks the watermark against the previous accepted one.
+    pub fn validate(&self, previous_ns: Option<i64>) -> Result<(), WatermarkError> {
+        match previous_ns {
+            Some(p) if self.time_ns < p => Err(WatermarkError::Decreasing {
+                previous_ns: p,
+                time_ns: self.time_ns,
+            }),
+            _ => Ok(()),
+        }
+    }
+}
+
 /// The last message of a stream: the publisher sends it after its last sample so that
 /// receivers know no more data can arrive. Topic `<prefix>/<stream>/end`.
 #[repr(C)]
@@ -694,6 +734,7 @@ mod tests {
                 <SplicedChunk as ZeroCopySend>::type_name(),
                 <NodeHealth as ZeroCopySend>::type_name(),
                 <EndOfStream as ZeroCopySend>::type_name(),
+                <Watermark as ZeroCopySend>::type_name(),
             ]
         };
         for n in names {

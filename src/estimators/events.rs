@@ -84,13 +84,15 @@ fn star_event(frame: &StarFrame, report: &mut MergeReport) -> Option<Event> {
 ///
 /// A gyro sample covering `[t, t + Δ)` is final once no star frame stamped before `t + Δ` can
 /// still arrive: the star stream's watermark (the time of its latest frame, frames being in
-/// order) has reached `t + Δ`, or the star stream has ended. The offline [`merge`] is this
+/// order, or a later [`StreamMerger::advance_stars`] promise) has reached `t + Δ`, or the star
+/// stream has ended. When a sample becomes final changes nothing in its events. The offline [`merge`] is this
 /// merger fed everything at once, so streamed and offline events are the same, bit for bit.
 #[derive(Debug, Clone, Default)]
 pub struct StreamMerger {
     stars: std::collections::VecDeque<StarFrame>,
     gyro: std::collections::VecDeque<GyroSample>,
     last_star: Option<MissionTime>,
+    star_watermark: Option<MissionTime>,
     stars_closed: bool,
     previous_end: Option<MissionTime>,
     last_rate: Vector3<f64>,
@@ -118,6 +120,13 @@ impl StreamMerger {
         self.last_star = Some(frame.time);
         self.stars.push_back(frame);
         Ok(())
+    }
+
+    /// The star stream promises that no frame stamped before `time` will come (a
+    /// [`padstream_messages::wire::Watermark`]); a promise earlier than a previous one changes
+    /// nothing.
+    pub fn advance_stars(&mut self, time: MissionTime) {
+        self.star_watermark = Some(self.star_watermark.map_or(time, |w| w.max(time)));
     }
 
     /// The star stream has ended: no frame will come any more.
@@ -151,7 +160,11 @@ impl StreamMerger {
                 });
             }
             let end = g.time.plus_ns(g.interval_ns);
-            let known = self.stars_closed || self.last_star.is_some_and(|t| t >= end);
+            // Frames stamped exactly `end` belong to the next epoch, so a promise about the
+            // times before `end` is enough.
+            let known = self.stars_closed
+                || self.last_star.is_some_and(|t| t >= end)
+                || self.star_watermark.is_some_and(|t| t >= end);
             if !known {
                 break;
             }
@@ -381,6 +394,44 @@ mod tests {
         m.drain(&mut streamed).unwrap();
         assert_eq!(m.pending_gyro(), 0);
         assert_eq!(m.finish(), offline_report);
+        assert_eq!(streamed, offline);
+    }
+
+    /// Watermarks between sparse frames release each sample as soon as its interval is covered
+    /// (not only when the next frame comes), and the events stay the offline ones.
+    #[test]
+    fn watermarks_release_samples_early_and_change_no_event() {
+        let g: Vec<_> = (0..40).map(gyro).collect();
+        // One frame per 10 samples, as 1 Hz stars against a 10 Hz gyro.
+        let s: Vec<_> = (0..4).map(|k| star(k * 1000, k != 2)).collect();
+        let (offline, _) = merge(&g, &s).unwrap();
+        let mut m = StreamMerger::new();
+        let mut streamed = Vec::new();
+        let mut si = 0;
+        for sample in &g {
+            let end = sample.time.ns() + sample.interval_ns;
+            while si < s.len() && s[si].time.ns() <= sample.time.ns() {
+                m.push_star(s[si]).unwrap();
+                si += 1;
+            }
+            m.push_gyro(*sample);
+            m.drain(&mut streamed).unwrap();
+            assert_eq!(m.pending_gyro(), 1, "released before the stars were known");
+            m.advance_stars(MissionTime(end - 1));
+            m.drain(&mut streamed).unwrap();
+            assert_eq!(
+                m.pending_gyro(),
+                1,
+                "released on a promise short of its end"
+            );
+            m.advance_stars(MissionTime(end));
+            // A stale promise does not move the watermark back.
+            m.advance_stars(MissionTime(0));
+            m.drain(&mut streamed).unwrap();
+            assert_eq!(m.pending_gyro(), 0, "held although no frame can come");
+        }
+        m.close_stars();
+        m.drain(&mut streamed).unwrap();
         assert_eq!(streamed, offline);
     }
 

@@ -24,12 +24,26 @@ pub struct NodeArgs {
     /// How long to wait for peers, s.
     #[arg(long, default_value_t = 30.0)]
     pub peer_timeout: f64,
+    /// Wall-clock time (ns since the UNIX epoch) at which paced replays send the run's first
+    /// gyro epoch; the launcher gives every replay the same one.
+    #[arg(long)]
+    pub wall_start: Option<u64>,
+    /// Write the wall-clock time of every message sent (replays) or received (product) here,
+    /// for latency measurements.
+    #[arg(long)]
+    pub latency_log: Option<PathBuf>,
 }
 
 impl NodeArgs {
     /// The peer timeout.
     pub fn timeout(&self) -> Duration {
         Duration::from_secs_f64(self.peer_timeout.clamp(0.0, 3600.0))
+    }
+
+    /// The common start of paced replays.
+    pub fn wall_start(&self) -> Option<std::time::SystemTime> {
+        self.wall_start
+            .map(|ns| std::time::SystemTime::UNIX_EPOCH + Duration::from_nanos(ns))
     }
 }
 

@@ -9,6 +9,9 @@
 //! dead nodes and counts the drop.
 
 pub mod args;
+pub mod replay;
+
+pub use replay::{ReplaySettings, Replayed, replay, replay_node};
 
 use std::fmt::Debug;
 use std::time::{Duration, Instant};
@@ -110,20 +113,54 @@ impl Debug for Bus {
     }
 }
 
-/// A lossless publisher of one topic.
+/// A lossless publisher of one topic. After each message it notifies the topic's
+/// `<service>/data` event, so consumers can sleep in a [`WaitSet`] instead of polling.
 pub struct Sender<T: Debug + ZeroCopySend + 'static> {
     service: PubSubFactory<ipc::Service, T, ()>,
     publisher: Publisher<ipc::Service, T, ()>,
     ready: Listener<ipc::Service>,
+    data: Notifier<ipc::Service>,
     name: String,
 }
 
-/// A subscriber of one topic.
+/// A subscriber of one topic, with the listener of its `<service>/data` wake-ups.
 pub struct Receiver<T: Debug + ZeroCopySend + 'static> {
     service: PubSubFactory<ipc::Service, T, ()>,
     subscriber: Subscriber<ipc::Service, T, ()>,
     ready: Notifier<ipc::Service>,
+    data: Listener<ipc::Service>,
     name: String,
+}
+
+/// Sleeps a node until one of its receivers has data (or a timeout): the receivers are
+/// attached with [`Receiver::attach`]. Polling with short sleeps instead would add the
+/// sleep's overshoot (~100 µs) to every hop of the pipeline.
+pub struct WaitSet(iceoryx2::waitset::WaitSet<ipc::Service>);
+
+/// Keeps a receiver attached to a [`WaitSet`].
+pub type WaitGuard<'w, 'a> = iceoryx2::waitset::WaitSetGuard<'w, 'a, ipc::Service>;
+
+impl WaitSet {
+    /// An empty wait set; signals are left to the process (so `kill` works).
+    pub fn new() -> Result<WaitSet, BusError> {
+        WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map(WaitSet)
+            .map_err(|e| setup("waitset", "")(format!("{e:?}")))
+    }
+
+    /// Blocks until an attached receiver was notified or `timeout` passed (spurious wake-ups
+    /// happen: the caller polls its receivers either way).
+    pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
+        self.0
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, timeout)
+            .map(|_| ())
+            .map_err(|e| BusError::Receive {
+                service: "waitset".into(),
+                reason: format!("{e:?}"),
+            })
+    }
 }
 
 impl Bus {
@@ -180,7 +217,14 @@ impl Bus {
         &self,
         name: &str,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, BusError> {
-        let ready = format!("{name}/ready");
+        self.event_service(&format!("{name}/ready"))
+    }
+
+    fn event_service(
+        &self,
+        ready: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, BusError> {
+        let ready = ready.to_string();
         let service_name = ServiceName::new(&ready).map_err(|e| BusError::Name {
             name: ready.clone(),
             reason: format!("{e:?}"),
@@ -219,10 +263,16 @@ impl Bus {
             })
             .create()
             .map_err(|e| setup("publisher", &name)(format!("{e:?}")))?;
+        let data = self
+            .event_service(&format!("{name}/data"))?
+            .notifier_builder()
+            .create()
+            .map_err(|e| setup("notifier", &name)(format!("{e:?}")))?;
         Ok(Sender {
             service,
             publisher,
             ready,
+            data,
             name,
         })
     }
@@ -244,10 +294,16 @@ impl Bus {
             .notifier_builder()
             .create()
             .map_err(|e| setup("notifier", &name)(format!("{e:?}")))?;
+        let data = self
+            .event_service(&format!("{name}/data"))?
+            .listener_builder()
+            .create()
+            .map_err(|e| setup("listener", &name)(format!("{e:?}")))?;
         Ok(Receiver {
             service,
             subscriber,
             ready,
+            data,
             name,
         })
     }
@@ -312,10 +368,13 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
     /// Sends `msg` to every subscriber, blocking while one is full (at most the backpressure
     /// timeout: then the message is lost for that subscriber and this returns an error).
     pub fn send(&self, msg: T) -> Result<usize, BusError> {
-        self.publisher.send_copy(msg).map_err(|e| BusError::Send {
+        let delivered = self.publisher.send_copy(msg).map_err(|e| BusError::Send {
             service: self.name.clone(),
             reason: format!("{e:?}"),
-        })
+        })?;
+        // A lost wake-up only delays a consumer until its wait times out; the data is queued.
+        let _ = self.data.notify();
+        Ok(delivered)
     }
 
     /// The service name.
@@ -355,6 +414,19 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
                 service: self.name.clone(),
                 reason: format!("{e:?}"),
             })
+    }
+
+    /// Attaches this receiver's wake-ups to `ws`; it stays attached while the guard lives.
+    pub fn attach<'w, 'a>(&'a self, ws: &'w WaitSet) -> Result<WaitGuard<'w, 'a>, BusError> {
+        ws.0.attach_notification(&self.data)
+            .map_err(|e| setup("waitset attachment", &self.name)(format!("{e:?}")))
+    }
+
+    /// Consumes the pending wake-ups. Call it before draining the queue: a message sent after
+    /// that notifies again, so no wake-up is lost (and a readable listener left undrained
+    /// would turn the wait into a busy loop).
+    pub fn clear_wakeups(&self) {
+        let _ = self.data.try_wait(|_| {});
     }
 
     /// The next message, if one is queued.
@@ -397,104 +469,6 @@ impl NodeCounters {
             self.received, self.rejected, self.dropped, self.published
         )
     }
-}
-
-/// How a replay runs.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ReplaySettings {
-    /// Pace: max, or a factor of real time.
-    pub speed: padstream::launch::Speed,
-    /// Connected subscribers to wait for before sending.
-    pub consumers: usize,
-    /// How long to wait for them.
-    pub timeout: Duration,
-}
-
-/// Publishes `messages` (in mission-time order, `time_of` giving each one's time in ns) on
-/// `data`, paced by mission time, then an `EndOfStream` on `end`; first waits until `consumers`
-/// subscribers of each are connected. Wall-clock pacing lives here and only here.
-pub fn replay<T: Debug + ZeroCopySend + Copy + 'static>(
-    data: &Sender<T>,
-    end: &Sender<padstream_messages::wire::EndOfStream>,
-    messages: &[T],
-    time_of: impl Fn(&T) -> i64,
-    seq_of: impl Fn(&T) -> u64,
-    settings: &ReplaySettings,
-) -> Result<NodeCounters, BusError> {
-    let speed = settings.speed;
-    data.wait_for_subscribers(settings.consumers, settings.timeout)?;
-    end.wait_for_subscribers(settings.consumers, settings.timeout)?;
-    let mut counters = NodeCounters::default();
-    let start = Instant::now();
-    let t0 = messages.first().map_or(0, &time_of);
-    for m in messages {
-        if let padstream::launch::Speed::Factor(f) = speed {
-            let due = Duration::from_secs_f64(((time_of(m) - t0) as f64 * 1e-9 / f).max(0.0));
-            if let Some(wait) = due.checked_sub(start.elapsed()) {
-                std::thread::sleep(wait);
-            }
-        }
-        match data.send(*m) {
-            Ok(_) => counters.published += 1,
-            Err(_) => counters.dropped += 1,
-        }
-    }
-    let last = messages.last();
-    end.send(padstream_messages::wire::EndOfStream {
-        messages: counters.published,
-        last_seq: last.map_or(u64::MAX, &seq_of),
-        last_time_ns: last.map_or(0, &time_of),
-    })?;
-    Ok(counters)
-}
-
-#[derive(clap::Parser)]
-struct ReplayCli {
-    #[command(flatten)]
-    node: args::NodeArgs,
-}
-
-/// A whole replay node: parses the command line, loads the run's telemetry, publishes
-/// `pick(telemetry)` on `topic` paced by mission time, ends it on `end`, and prints the
-/// counters line. The gyro and star replays are this with their own topic and messages.
-pub fn replay_node<T: Debug + ZeroCopySend + Copy + 'static>(
-    name: &str,
-    topic: Topic,
-    end_stream: padstream_messages::topics::Stream,
-    buffer: usize,
-    pick: fn(&padstream::sim::SimData) -> Vec<T>,
-    time_of: fn(&T) -> i64,
-    seq_of: fn(&T) -> u64,
-) -> Result<(), String> {
-    use clap::Parser;
-    let cli = ReplayCli::parse();
-    let launch =
-        padstream::launch::Launch::from_file(&cli.node.launch).map_err(|e| e.to_string())?;
-    let speed = args::speed(cli.node.speed.as_deref(), launch.speed)?;
-    let prefix = RunPrefix::new(&cli.node.prefix).map_err(|e| e.to_string())?;
-    let bus = Bus::join(&prefix, name).map_err(|e| e.to_string())?;
-    let data = bus.sender(topic, buffer).map_err(|e| e.to_string())?;
-    let end = bus
-        .sender(Topic::End(end_stream), qos::EVENT_BUFFER)
-        .map_err(|e| e.to_string())?;
-    let (source, _) = padstream::pipeline::load_source(&launch)
-        .map_err(|e| format!("loading the run's telemetry: {e}"))?;
-    let messages = pick(&source);
-    let counters = replay(
-        &data,
-        &end,
-        &messages,
-        time_of,
-        seq_of,
-        &ReplaySettings {
-            speed,
-            consumers: cli.node.consumers,
-            timeout: cli.node.timeout(),
-        },
-    )
-    .map_err(|e| e.to_string())?;
-    println!("{}", counters.json_line(name));
-    Ok(())
 }
 
 #[cfg(test)]

@@ -1,5 +1,5 @@
 //! `padstream-ekf`: the filter node. Subscribes to `<prefix>/gyro` and `<prefix>/star` (and
-//! their ends), validates every message (rejects are counted and logged), merges the streams by
+//! their ends, and the star watermarks), validates every message (rejects are counted and logged), merges the streams by
 //! mission time with the star watermark, runs the 6- or 15-state EKF and publishes one estimate
 //! per gyro epoch on `<prefix>/attitude/ekf`, then an end of stream.
 
@@ -11,9 +11,12 @@ use padstream::launch::Launch;
 use padstream::streaming::FilterNode;
 use padstream::wire::estimate_to_wire;
 use padstream_bus::args::NodeArgs;
-use padstream_bus::{Bus, NodeCounters, Receiver, Sender};
+use padstream_bus::{Bus, NodeCounters, Receiver, Sender, WaitSet};
 use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
 use padstream_messages::wire::{self, filter_id};
+
+/// The longest an idle node sleeps without a wake-up (wake-ups can be lost harmlessly).
+const IDLE_WAIT: Duration = Duration::from_millis(10);
 
 #[derive(Parser)]
 struct Cli {
@@ -26,6 +29,7 @@ struct Ports {
     star: Receiver<wire::StarFrame>,
     gyro_end: Receiver<wire::EndOfStream>,
     star_end: Receiver<wire::EndOfStream>,
+    star_mark: Receiver<wire::Watermark>,
     out: Sender<wire::AttitudeEstimate>,
     out_end: Sender<wire::EndOfStream>,
 }
@@ -43,6 +47,7 @@ fn main() -> anyhow::Result<()> {
         star: bus.receiver(Topic::Star, qos::STAR_BUFFER)?,
         gyro_end: bus.receiver(Topic::End(Stream::Gyro), qos::EVENT_BUFFER)?,
         star_end: bus.receiver(Topic::End(Stream::Star), qos::EVENT_BUFFER)?,
+        star_mark: bus.receiver(Topic::Watermark(Stream::Star), qos::EVENT_BUFFER)?,
         out: bus.sender(Topic::AttitudeEkf, qos::ATTITUDE_BUFFER)?,
         out_end: bus.sender(Topic::End(Stream::AttitudeEkf), qos::EVENT_BUFFER)?,
     };
@@ -51,6 +56,7 @@ fn main() -> anyhow::Result<()> {
     ports.star.wait_for_publishers(1, timeout)?;
     ports.gyro_end.wait_for_publishers(1, timeout)?;
     ports.star_end.wait_for_publishers(1, timeout)?;
+    ports.star_mark.wait_for_publishers(1, timeout)?;
     ports
         .out
         .wait_for_subscribers(cli.node.consumers, timeout)?;
@@ -72,11 +78,35 @@ fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
     let (mut gyro_done, mut star_done) = (false, false);
     let mut counters = NodeCounters::default();
     let mut seq = 0u64;
+    let mut marks = Vec::new();
+    let ws = WaitSet::new()?;
+    let _attached = [
+        p.gyro.attach(&ws)?,
+        p.star.attach(&ws)?,
+        p.gyro_end.attach(&ws)?,
+        p.star_end.attach(&ws)?,
+        p.star_mark.attach(&ws)?,
+    ];
     loop {
         let mut busy = false;
+        p.gyro.clear_wakeups();
+        p.star.clear_wakeups();
+        p.gyro_end.clear_wakeups();
+        p.star_end.clear_wakeups();
+        p.star_mark.clear_wakeups();
+        // A watermark promises the frames stamped before it were sent, so they are queued
+        // already: take the watermarks, then the frames, then apply the watermarks.
+        marks.clear();
+        while let Some(m) = p.star_mark.try_receive()? {
+            marks.push(m);
+        }
         while let Some(m) = p.star.try_receive()? {
             busy = true;
             node.on_star(&m);
+        }
+        for m in &marks {
+            busy = true;
+            node.on_star_watermark(m);
         }
         if !star_done && p.star_end.try_receive()?.is_some() {
             // Frames published before the end marker may still be queued: drain them first.
@@ -123,7 +153,7 @@ fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
             break;
         }
         if !busy && estimates.is_empty() {
-            std::thread::sleep(Duration::from_micros(50));
+            ws.wait(IDLE_WAIT)?;
         }
     }
     p.out_end.send(wire::EndOfStream {

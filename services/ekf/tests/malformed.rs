@@ -1,5 +1,6 @@
-//! The ekf node as a real process, fed by this test over the bus with malformed messages mixed
-//! into clean streams: it rejects and counts each one, keeps running, and its estimates of the
+//! The ekf node as a real process, fed by this test over the bus with malformed messages (NaN
+//! rate, time going backwards, non-unit quaternion, a watermark going back) mixed into clean
+//! streams: it rejects and counts each one, keeps running, and its estimates of the
 //! rest equal the offline filter's on the clean data, bit for bit.
 
 use std::process::{Command, Stdio};
@@ -107,17 +108,33 @@ fn malformed_messages_are_rejected_counted_and_the_rest_is_processed() {
     let star_end = bus
         .sender::<wire::EndOfStream>(Topic::End(Stream::Star), qos::EVENT_BUFFER)
         .unwrap();
+    let star_mark = bus
+        .sender::<wire::Watermark>(Topic::Watermark(Stream::Star), qos::EVENT_BUFFER)
+        .unwrap();
     for tx in [&gyro_end, &star_end] {
         tx.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
     }
+    star_mark.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
     gyro_tx.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
     star_tx.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
-    // Interleaved as replays would send them: stars up to each gyro epoch first.
+    // Interleaved as replays would send them: stars up to each gyro epoch first, and a
+    // watermark at every tenth epoch; one watermark goes back in time.
     let mut si = 0;
-    for g in &gyro_sent {
+    let mut marks = 0u64;
+    for (k, g) in gyro_sent.iter().enumerate() {
         while si < stars_sent.len() && stars_sent[si].time_ns <= g.time_ns {
             assert_eq!(star_tx.send(stars_sent[si]).unwrap(), 1);
             si += 1;
+        }
+        if k % 10 == 5 {
+            let time_ns = if k == 505 { 0 } else { g.time_ns };
+            star_mark
+                .send(wire::Watermark {
+                    time_ns,
+                    seq: marks,
+                })
+                .unwrap();
+            marks += 1;
         }
         assert_eq!(gyro_tx.send(*g).unwrap(), 1);
     }
@@ -141,16 +158,21 @@ fn malformed_messages_are_rejected_counted_and_the_rest_is_processed() {
         .lines()
         .find_map(|l| serde_json::from_str(l).ok())
         .unwrap_or_else(|| panic!("no counters line in {stdout:?}"));
-    assert_eq!(counters["rejected"], 3, "{counters}");
+    assert_eq!(counters["rejected"], 4, "{counters}");
     assert_eq!(
         counters["received"],
-        (gyro_sent.len() + stars_sent.len()) as u64,
+        gyro_sent.len() as u64 + stars_sent.len() as u64 + marks,
         "{counters}"
     );
     assert_eq!(counters["dropped"], 0, "{counters}");
     assert_eq!(counters["published"], n as u64, "{counters}");
     // Each rejection is logged with its reason.
-    for reason in ["not finite", "not after the previous", "norm"] {
+    for reason in [
+        "not finite",
+        "not after the previous",
+        "norm",
+        "before the previous one",
+    ] {
         assert!(
             stderr.contains(reason),
             "no `{reason}` in the log: {stderr}"
@@ -164,7 +186,7 @@ fn malformed_messages_are_rejected_counted_and_the_rest_is_processed() {
             got[k], expected[k]
         );
     }
-    drop((gyro_tx, star_tx, gyro_end, star_end, bus));
+    drop((gyro_tx, star_tx, gyro_end, star_end, star_mark, bus));
     padstream_messages::topics::remove_run_resources(&prefix);
     assert_eq!(run_shm_objects(&prefix), 0);
 }

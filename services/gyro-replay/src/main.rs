@@ -14,8 +14,7 @@ fn main() -> anyhow::Result<()> {
         Stream::Gyro,
         qos::GYRO_BUFFER,
         |d| d.gyro.iter().map(gyro_to_wire).collect(),
-        |m| m.time_ns,
-        |m| m.seq,
+        false,
     )
     .map_err(anyhow::Error::msg)
 }

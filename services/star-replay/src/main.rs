@@ -1,5 +1,6 @@
 //! `padstream-star-replay`: publishes the run's star-tracker frames on `<prefix>/star`, paced by
-//! mission time, then an end of stream on `<prefix>/star/end`.
+//! mission time, with a watermark on `<prefix>/star/watermark` at every gyro period between
+//! frames, then an end of stream on `<prefix>/star/end`.
 
 use padstream::wire::star_to_wire;
 use padstream_messages::topics::{Stream, Topic, qos};
@@ -14,8 +15,7 @@ fn main() -> anyhow::Result<()> {
         Stream::Star,
         qos::STAR_BUFFER,
         |d| d.stars.iter().map(star_to_wire).collect(),
-        |m| m.time_ns,
-        |m| m.seq,
+        true,
     )
     .map_err(anyhow::Error::msg)
 }

@@ -14,7 +14,7 @@ use padstream::launch::{Launch, NodeKind};
 use padstream::offline::ProductRow;
 use padstream::pipeline::{PRODUCT_FILE, load_source, write_summary};
 use padstream_messages::topics::{RunPrefix, remove_run_resources, run_shm_objects};
-use tokio::io::AsyncReadExt;
+use tokio::io::AsyncBufReadExt;
 use tokio::process::Command;
 
 /// Arguments of `padstream launch`.
@@ -28,6 +28,14 @@ pub struct Args {
     /// Output directory (overrides the launch file).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Measure the gyro → product latency: the replays and the product log wall-clock times,
+    /// and the distribution is printed and written to `latency.json` in the output directory.
+    #[arg(long)]
+    latency: bool,
+    /// Paced runs: seconds between the launch and the replays' common start (time for the
+    /// nodes to load their data and connect).
+    #[arg(long, default_value_t = 5.0)]
+    start_delay: f64,
 }
 
 fn binary(kind: NodeKind) -> &'static str {
@@ -72,9 +80,6 @@ struct Outcome {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let launch = Launch::from_file(&args.launch)?;
-    if let Some(s) = &args.speed {
-        padstream::launch::parse_speed(s).map_err(anyhow::Error::msg)?;
-    }
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.subsec_nanos());
@@ -89,6 +94,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .build()
         .context("starting the supervisor")?;
     let started = std::time::Instant::now();
+    let out_dir = args.out.clone().unwrap_or_else(|| launch.out.clone());
+    let speed = match &args.speed {
+        Some(s) => padstream::launch::parse_speed(s).map_err(anyhow::Error::msg)?,
+        None => launch.speed,
+    };
+    let paced = matches!(speed, padstream::launch::Speed::Factor(_));
+    let wall_start = (std::time::SystemTime::now()
+        + std::time::Duration::from_secs_f64(args.start_delay.clamp(0.0, 600.0)))
+    .duration_since(std::time::UNIX_EPOCH)
+    .map_or(0, |d| d.as_nanos());
+    let latency_dir = out_dir.join("latency");
+    // Mission time starts at the replays' common start in a paced run.
+    let clock_start = if paced {
+        started + std::time::Duration::from_secs_f64(args.start_delay.clamp(0.0, 600.0))
+    } else {
+        started
+    };
+    let mission = mission_span(&launch);
+    let bar = progress_bar(mission);
+    let done_ns = std::sync::Arc::new(std::sync::atomic::AtomicI64::new(0));
     let outcomes = runtime.block_on(async {
         let mut children = Vec::new();
         for node in &nodes {
@@ -106,21 +131,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if let Some(o) = &args.out {
                 cmd.arg("--out").arg(o);
             }
+            if paced && matches!(node.kind, NodeKind::GyroReplay | NodeKind::StarReplay) {
+                cmd.arg("--wall-start").arg(wall_start.to_string());
+            }
+            if args.latency && matches!(node.kind, NodeKind::GyroReplay | NodeKind::Product) {
+                cmd.arg("--latency-log")
+                    .arg(latency_dir.join(format!("{}.csv", node.name)));
+            }
             let child = cmd
                 .spawn()
                 .with_context(|| format!("starting node `{}`", node.name))?;
             children.push((node.name.clone(), child));
         }
-        // Read each node's stdout (its counters) while it runs.
+        // Read each node's stdout while it runs: progress lines, then its counters line.
         let mut running = Vec::new();
         for (name, mut child) in children {
             let stdout = child.stdout.take();
+            let done_ns = done_ns.clone();
             let reader = tokio::spawn(async move {
-                let mut text = String::new();
-                if let Some(mut out) = stdout {
-                    let _ = out.read_to_string(&mut text).await;
+                let mut counters = None;
+                if let Some(out) = stdout {
+                    let mut lines = tokio::io::BufReader::new(out).lines();
+                    while let Ok(Some(line)) = lines.next_line().await {
+                        let Ok(v) = serde_json::from_str::<serde_json::Value>(&line) else {
+                            continue;
+                        };
+                        if let Some(t) = v["progress_ns"].as_i64() {
+                            done_ns.store(t, std::sync::atomic::Ordering::Relaxed);
+                        } else if v.get("node").is_some() {
+                            counters = Some(v);
+                        }
+                    }
                 }
-                text
+                counters
             });
             running.push((name, child, reader, None::<Option<i32>>));
         }
@@ -132,10 +175,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     for (_, child, _, _) in running.iter_mut() {
                         let _ = child.start_kill();
                     }
+                    // Reaped before the run's shared memory is removed, so none is re-created.
+                    for (_, child, _, _) in running.iter_mut() {
+                        let _ = child.wait().await;
+                    }
                     bail!("interrupted: the run's nodes were stopped");
                 }
                 _ = tokio::time::sleep(std::time::Duration::from_millis(20)) => {}
             }
+            update_bar(
+                &bar,
+                &mission,
+                done_ns.load(std::sync::atomic::Ordering::Relaxed),
+                clock_start,
+            );
             for (name, child, _, exit) in running.iter_mut() {
                 if exit.is_none()
                     && let Ok(Some(status)) = child.try_wait()
@@ -160,11 +213,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         let mut outcomes = Vec::new();
         for (name, _, reader, exit) in running {
-            let stdout = reader.await.unwrap_or_default();
-            let counters = stdout
-                .lines()
-                .rev()
-                .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok());
+            let counters = reader.await.ok().flatten();
             outcomes.push(Outcome {
                 name,
                 code: exit.flatten(),
@@ -173,6 +222,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         Ok::<_, anyhow::Error>((outcomes, failing))
     });
+    bar.finish_and_clear();
     let removed = remove_run_resources(&prefix);
     let (outcomes, first_failure) = outcomes?;
     println!(
@@ -204,9 +254,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         left_in_shm = run_shm_objects(&prefix),
         "run finished"
     );
+    // A paced run's clock starts at the replays' common start, after the start delay.
+    let wall = clock_start.elapsed().as_secs_f64().max(1e-9);
+    if let Some((t0, t1)) = mission {
+        let span = (t1 - t0) as f64 * 1e-9;
+        println!(
+            "{span:.0} s of mission time in {wall:.2} s{}: {:.1}× real time",
+            if paced { " from the common start" } else { "" },
+            span / wall
+        );
+    }
     if first_failure.is_none() && failed.is_empty() {
         // The run summary: every node's counters and, with truth, the metrics.
-        let out = args.out.clone().unwrap_or_else(|| launch.out.clone());
+        let out = out_dir.clone();
         let nodes: serde_json::Map<String, serde_json::Value> = outcomes
             .iter()
             .map(|o| (o.name.clone(), o.counters.clone().unwrap_or_default()))
@@ -216,6 +276,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let (data, _) = load_source(&launch)?;
         let summary = write_summary(&out, &launch, &data, &estimates, nodes.into())?;
         tracing::info!(summary = %summary.display(), "run summary written");
+        if args.latency {
+            report_latency(&latency_dir, &out, &nodes_of(&launch))?;
+        }
     }
     if let Some(first) = first_failure {
         bail!("{first}; the other nodes were stopped");
@@ -226,5 +289,79 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if lost > 0 {
         bail!("{lost} message(s) were dropped or rejected");
     }
+    Ok(())
+}
+
+/// The mission span `(first, last)` gyro epoch of a scenario source, ns; `None` for a telemetry
+/// directory (the bar then shows mission time without a length).
+fn mission_span(launch: &Launch) -> Option<(i64, i64)> {
+    let s = padstream::pipeline::launch_scenario(launch).ok()??;
+    Some((0, (s.duration * 1e9) as i64))
+}
+
+fn progress_bar(mission: Option<(i64, i64)>) -> indicatif::ProgressBar {
+    use indicatif::{ProgressBar, ProgressStyle};
+    match mission {
+        Some((t0, t1)) => ProgressBar::new(((t1 - t0) / 1_000_000_000).max(1) as u64).with_style(
+            ProgressStyle::with_template("{spinner} mission {pos}/{len} s {bar:40} {msg} ({eta})")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ),
+        None => ProgressBar::new_spinner().with_style(
+            ProgressStyle::with_template("{spinner} mission {pos} s {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+        ),
+    }
+}
+
+fn update_bar(
+    bar: &indicatif::ProgressBar,
+    mission: &Option<(i64, i64)>,
+    done_ns: i64,
+    started: std::time::Instant,
+) {
+    let t0 = mission.map_or(0, |m| m.0);
+    let done = (done_ns - t0).max(0) as f64 * 1e-9;
+    bar.set_position(done as u64);
+    // Zero before a paced run's common start (`elapsed` saturates).
+    let wall = started.elapsed().as_secs_f64();
+    if wall > 0.0 && done > 0.0 {
+        bar.set_message(format!("{:.1}× real time", done / wall));
+    }
+}
+
+/// The names of the gyro replay and the product node, whose logs are joined.
+fn nodes_of(launch: &Launch) -> (Option<String>, Option<String>) {
+    let find = |k: NodeKind| {
+        launch
+            .nodes
+            .iter()
+            .find(|n| n.kind == k)
+            .map(|n| n.name.clone())
+    };
+    (find(NodeKind::GyroReplay), find(NodeKind::Product))
+}
+
+/// Joins the latency logs, prints the distribution and writes `latency.json`. The first 10 s
+/// of mission time are start-up (connections, a replay ready late) and left out.
+fn report_latency(
+    dir: &Path,
+    out: &Path,
+    (gyro, product): &(Option<String>, Option<String>),
+) -> anyhow::Result<()> {
+    let (Some(gyro), Some(product)) = (gyro, product) else {
+        bail!("--latency needs a gyro-replay and a product node");
+    };
+    let sent = padstream::latency::read_log(&dir.join(format!("{gyro}.csv")))?;
+    let received = padstream::latency::read_log(&dir.join(format!("{product}.csv")))?;
+    let Some(stats) = padstream::latency::latency_stats(&sent, &received, 10_000_000_000) else {
+        bail!("latency: no epoch was both sent and received after the first 10 s");
+    };
+    println!(
+        "gyro → product latency over {} epochs: p50 {:.0} µs, p90 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs",
+        stats.epochs, stats.p50_us, stats.p90_us, stats.p99_us, stats.p999_us, stats.max_us
+    );
+    let path = out.join("latency.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&stats)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
