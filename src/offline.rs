@@ -12,7 +12,7 @@ use nalgebra::Vector3;
 
 use crate::attitude::attitude_error;
 use crate::estimators::batch::{BatchSettings, ConvergenceReport, batch};
-use crate::estimators::ekf::{Observability, run_ekf};
+use crate::estimators::ekf::{Ekf, Observability, run_ekf};
 use crate::estimators::events::{Event, MergeReport, merge};
 use crate::estimators::smoother::{smooth, smooth_from};
 use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
@@ -327,32 +327,58 @@ fn window(events: &[Event], from: MissionTime, to: MissionTime) -> (usize, usize
     (i0, i1)
 }
 
-/// Runs `method` over a window of events; smoothers start from the EKF state at the window's
-/// start (when the EKF was running by then), batches from their own prior.
+/// The filter state a window's smoother starts from: the EKF of the method's size after the
+/// events before the window (`None` inside: not initialised by then). Batches need none.
+#[derive(Debug, Clone)]
+pub enum WindowStart {
+    /// A batch method: no state.
+    Batch,
+    /// 6-state smoother.
+    C6(Option<Ekf<C6>>),
+    /// 15-state smoother.
+    C15(Option<Ekf<C15>>),
+}
+
+impl WindowStart {
+    /// The state after `before` by running the EKF over it from the start, as the offline
+    /// splice does (a streaming node gets the same from a checkpoint).
+    pub fn from_history(method: Method, before: &[Event], tuning: &FilterTuning) -> WindowStart {
+        match method {
+            Method::Rts6 => {
+                WindowStart::C6(run_ekf::<C6>(before, *tuning).ok().map(|r| r.final_state))
+            }
+            Method::Rts15 => {
+                WindowStart::C15(run_ekf::<C15>(before, *tuning).ok().map(|r| r.final_state))
+            }
+            _ => WindowStart::Batch,
+        }
+    }
+}
+
+/// Runs `method` over a window of events; smoothers start from `start` (the EKF state at the
+/// window's start, when the EKF was running by then), batches from their own prior.
 fn run_window(
-    events: &[Event],
-    (i0, i1): (usize, usize),
+    w: &[Event],
+    start: WindowStart,
     method: Method,
     tuning: &FilterTuning,
 ) -> Result<MethodRun, EstimateError> {
-    let w = &events[i0..i1];
     let mut run = MethodRun {
         estimates: Vec::new(),
         merge: MergeReport::default(),
         convergence: None,
         observability: None,
     };
-    let before = &events[..i0];
-    match method {
-        Method::Rts6 => {
-            let init = run_ekf::<C6>(before, *tuning).ok().map(|r| r.final_state);
+    match (method, start) {
+        (Method::Rts6, WindowStart::C6(init)) => {
             run.estimates = smooth_from::<C6, 6>(init, w, *tuning)?.estimates;
         }
-        Method::Rts15 => {
-            let init = run_ekf::<C15>(before, *tuning).ok().map(|r| r.final_state);
+        (Method::Rts15, WindowStart::C15(init)) => {
             run.estimates = smooth_from::<C15, 15>(init, w, *tuning)?.estimates;
         }
-        Method::Batch6 | Method::Batch15 => {
+        (Method::Rts6, _) => run.estimates = smooth_from::<C6, 6>(None, w, *tuning)?.estimates,
+        (Method::Rts15, _) => run.estimates = smooth_from::<C15, 15>(None, w, *tuning)?.estimates,
+        (Method::Batch6, _) | (Method::Batch15, _) => {
             let r = if method == Method::Batch6 {
                 batch::<C6, 6>(w, tuning, &BatchSettings::default())?
             } else {
@@ -361,8 +387,8 @@ fn run_window(
             run.convergence = Some(r.report);
             run.estimates = r.estimates;
         }
-        Method::Ekf6 => run.estimates = run_ekf::<C6>(w, *tuning)?.estimates,
-        Method::Ekf15 => run.estimates = run_ekf::<C15>(w, *tuning)?.estimates,
+        (Method::Ekf6, _) => run.estimates = run_ekf::<C6>(w, *tuning)?.estimates,
+        (Method::Ekf15, _) => run.estimates = run_ekf::<C15>(w, *tuning)?.estimates,
     }
     Ok(run)
 }
@@ -400,6 +426,102 @@ fn end_check(ekf: &[Estimate], splice: &[Estimate], t: MissionTime) -> Option<En
     })
 }
 
+/// One gap's splice: its report and the rows that replace the EKF's strictly inside
+/// `(gap.start, report.replaced_until)`, one per EKF row there, in time order (source
+/// `Splice`, or `Degraded` where the splice failed or has no epoch).
+#[derive(Debug, Clone)]
+pub struct GapSplice {
+    /// What was done.
+    pub report: GapReport,
+    /// The replacement rows.
+    pub rows: Vec<ProductRow>,
+}
+
+/// The mission-time window `[gap.start − pre, gap.end + post]` a gap's splice runs over.
+pub fn splice_window(gap: &DetectedGap, settings: &SpliceSettings) -> (MissionTime, MissionTime) {
+    (
+        MissionTime(gap.start.ns() - (settings.pre_margin_s * 1e9) as i64),
+        MissionTime(gap.end.ns() + (settings.post_margin_s * 1e9) as i64),
+    )
+}
+
+/// Splices one gap. `ekf` holds the EKF estimates around the gap (at least its window),
+/// `events` the merged events (at least its window), `data` the span of the gyro data known,
+/// `start` gives the smoother's state after the events before index `i0`. The same function
+/// serves the offline splice (whole history) and the streaming batch node (bounded buffers).
+pub fn splice_gap(
+    ekf: &[Estimate],
+    events: &[Event],
+    data: (MissionTime, MissionTime),
+    start: impl FnOnce(usize) -> WindowStart,
+    gap: DetectedGap,
+    tuning: &FilterTuning,
+    settings: &SpliceSettings,
+) -> GapSplice {
+    let (from, to) = splice_window(&gap, settings);
+    let mut report = GapReport::new(gap, (from.max(data.0), to.min(data.1)));
+    let resume = settled(ekf, &gap, settings);
+    report.replaced_until = resume;
+    let inside = |t: MissionTime| gap.start < t && t < resume;
+    let mut rows: Vec<ProductRow> = ekf
+        .iter()
+        .filter(|e| inside(e.time))
+        .map(|e| ProductRow {
+            estimate: *e,
+            source: Source::Degraded,
+        })
+        .collect();
+    report.epochs = rows.len();
+    let (i0, i1) = window(events, from, to);
+    match run_window(&events[i0..i1], start(i0), settings.method, tuning) {
+        Err(e) => report.failure = Some(e.to_string()),
+        Ok(run) => {
+            report.convergence = run.convergence.clone();
+            report.start_check = end_check(ekf, &run.estimates, gap.start);
+            report.end_check = if gap.closed {
+                end_check(ekf, &run.estimates, resume)
+            } else {
+                None
+            };
+            let within =
+                |c: &Option<EndCheck>| c.is_some_and(|c| c.r.amax() <= settings.max_consistency);
+            let converged = run.convergence.as_ref().is_none_or(|c| c.converged);
+            report.consistent = within(&report.start_check)
+                && (!gap.closed || within(&report.end_check))
+                && converged;
+            if report.consistent || !settings.require_consistency {
+                let mut j = 0;
+                for row in rows.iter_mut() {
+                    while j < run.estimates.len() && run.estimates[j].time < row.estimate.time {
+                        j += 1;
+                    }
+                    if let Some(e) = run.estimates.get(j).filter(|e| e.time == row.estimate.time) {
+                        *row = ProductRow {
+                            estimate: *e,
+                            source: Source::Splice(settings.method),
+                        };
+                    }
+                }
+            }
+        }
+    }
+    GapSplice { report, rows }
+}
+
+/// Replaces the rows of `rows` (in time order) strictly inside a gap splice's span with its
+/// rows.
+pub fn apply_splice(rows: &mut [ProductRow], splice: &GapSplice) {
+    let (start, until) = (splice.report.gap.start, splice.report.replaced_until);
+    let first = rows.partition_point(|r| r.estimate.time <= start);
+    for (row, new) in rows[first..]
+        .iter_mut()
+        .take_while(|r| r.estimate.time < until)
+        .zip(&splice.rows)
+    {
+        *row = *new;
+    }
+}
+
 /// Splices `settings.method` into the EKF estimates `ekf` over every starless interval of the
 /// data. Rows keep the EKF's epochs; rows strictly inside a gap come from the splice
 /// (or are marked degraded if the splice failed its check).
@@ -418,18 +540,20 @@ pub fn splice(
     };
     let threshold = (settings.gap_threshold_s * NS_PER_S as f64) as i64;
     let gaps = detect_gaps(stars, first.time, last.time, threshold);
+    let mut rows: Vec<ProductRow> = ekf
+        .iter()
+        .map(|e| ProductRow {
+            estimate: *e,
+            source: Source::Ekf,
+        })
+        .collect();
     let events = match merge(gyro, stars) {
         Ok((events, _)) => events,
         Err(e) => {
             let failure = Some(e.to_string());
+            rows.iter_mut().for_each(|r| r.source = Source::Degraded);
             return SplicedProduct {
-                rows: ekf
-                    .iter()
-                    .map(|e| ProductRow {
-                        estimate: *e,
-                        source: Source::Degraded,
-                    })
-                    .collect(),
+                rows,
                 gaps: gaps
                     .into_iter()
                     .map(|gap| GapReport {
@@ -440,66 +564,19 @@ pub fn splice(
             };
         }
     };
-    let mut rows: Vec<ProductRow> = ekf
-        .iter()
-        .map(|e| ProductRow {
-            estimate: *e,
-            source: Source::Ekf,
-        })
-        .collect();
     let mut reports = Vec::new();
     for gap in gaps {
-        let from = MissionTime(gap.start.ns() - (settings.pre_margin_s * 1e9) as i64);
-        let to = MissionTime(gap.end.ns() + (settings.post_margin_s * 1e9) as i64);
-        let mut report = GapReport::new(gap, (from.max(first.time), to.min(last.time)));
-        let resume = settled(ekf, &gap, settings);
-        report.replaced_until = resume;
-        let inside = |t: MissionTime| gap.start < t && t < resume;
-        match run_window(&events, window(&events, from, to), settings.method, tuning) {
-            Err(e) => report.failure = Some(e.to_string()),
-            Ok(run) => {
-                report.convergence = run.convergence.clone();
-                report.start_check = end_check(ekf, &run.estimates, gap.start);
-                report.end_check = if gap.closed {
-                    end_check(ekf, &run.estimates, resume)
-                } else {
-                    None
-                };
-                let within = |c: &Option<EndCheck>| {
-                    c.is_some_and(|c| c.r.amax() <= settings.max_consistency)
-                };
-                let converged = run.convergence.as_ref().is_none_or(|c| c.converged);
-                report.consistent = within(&report.start_check)
-                    && (!gap.closed || within(&report.end_check))
-                    && converged;
-                let mut j = 0;
-                for row in rows.iter_mut().filter(|r| inside(r.estimate.time)) {
-                    while j < run.estimates.len() && run.estimates[j].time < row.estimate.time {
-                        j += 1;
-                    }
-                    report.epochs += 1;
-                    match run.estimates.get(j) {
-                        Some(e)
-                            if e.time == row.estimate.time
-                                && (report.consistent || !settings.require_consistency) =>
-                        {
-                            *row = ProductRow {
-                                estimate: *e,
-                                source: Source::Splice(settings.method),
-                            };
-                        }
-                        _ => row.source = Source::Degraded,
-                    }
-                }
-            }
-        }
-        if report.failure.is_some() {
-            for row in rows.iter_mut().filter(|r| inside(r.estimate.time)) {
-                row.source = Source::Degraded;
-                report.epochs += 1;
-            }
-        }
-        reports.push(report);
+        let g = splice_gap(
+            ekf,
+            &events,
+            (first.time, last.time),
+            |i0| WindowStart::from_history(settings.method, &events[..i0], tuning),
+            gap,
+            tuning,
+            settings,
+        );
+        apply_splice(&mut rows, &g);
+        reports.push(g.report);
     }
     SplicedProduct {
         rows,
