@@ -336,7 +336,7 @@ pub enum WindowStart {
     /// 6-state smoother.
     C6(Option<Ekf<C6>>),
     /// 15-state smoother.
-    C15(Option<Ekf<C15>>),
+    C15(Box<Option<Ekf<C15>>>),
 }
 
 impl WindowStart {
@@ -374,7 +374,7 @@ fn run_window(
             run.estimates = smooth_from::<C6, 6>(init, w, *tuning)?.estimates;
         }
         (Method::Rts15, WindowStart::C15(init)) => {
-            run.estimates = smooth_from::<C15, 15>(init, w, *tuning)?.estimates;
+            run.estimates = smooth_from::<C15, 15>(*init, w, *tuning)?.estimates;
         }
         (Method::Rts6, _) => run.estimates = smooth_from::<C6, 6>(None, w, *tuning)?.estimates,
         (Method::Rts15, _) => run.estimates = smooth_from::<C15, 15>(None, w, *tuning)?.estimates,
