@@ -347,9 +347,9 @@ impl WindowStart {
             Method::Rts6 => {
                 WindowStart::C6(run_ekf::<C6>(before, *tuning).ok().map(|r| r.final_state))
             }
-            Method::Rts15 => {
-                WindowStart::C15(run_ekf::<C15>(before, *tuning).ok().map(|r| r.final_state))
-            }
+            Method::Rts15 => WindowStart::C15(Box::new(
+                run_ekf::<C15>(before, *tuning).ok().map(|r| r.final_state),
+            )),
             _ => WindowStart::Batch,
         }
     }
