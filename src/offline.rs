@@ -334,7 +334,7 @@ pub enum WindowStart {
     /// A batch method: no state.
     Batch,
     /// 6-state smoother.
-    C6(Option<Ekf<C6>>),
+    C6(Box<Option<Ekf<C6>>>),
     /// 15-state smoother.
     C15(Box<Option<Ekf<C15>>>),
 }
@@ -344,9 +344,9 @@ impl WindowStart {
     /// splice does (a streaming node gets the same from a checkpoint).
     pub fn from_history(method: Method, before: &[Event], tuning: &FilterTuning) -> WindowStart {
         match method {
-            Method::Rts6 => {
-                WindowStart::C6(run_ekf::<C6>(before, *tuning).ok().map(|r| r.final_state))
-            }
+            Method::Rts6 => WindowStart::C6(Box::new(
+                run_ekf::<C6>(before, *tuning).ok().map(|r| r.final_state),
+            )),
             Method::Rts15 => WindowStart::C15(Box::new(
                 run_ekf::<C15>(before, *tuning).ok().map(|r| r.final_state),
             )),
@@ -371,7 +371,7 @@ fn run_window(
     };
     match (method, start) {
         (Method::Rts6, WindowStart::C6(init)) => {
-            run.estimates = smooth_from::<C6, 6>(init, w, *tuning)?.estimates;
+            run.estimates = smooth_from::<C6, 6>(*init, w, *tuning)?.estimates;
         }
         (Method::Rts15, WindowStart::C15(init)) => {
             run.estimates = smooth_from::<C15, 15>(*init, w, *tuning)?.estimates;
