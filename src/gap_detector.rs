@@ -9,7 +9,7 @@
 //! [`crate::offline::detect_gaps`].
 
 use padstream_messages::StarStatus;
-use padstream_messages::wire::{GAP_CAUSE_DROPOUT, GapEvent, gap_kind};
+use padstream_messages::wire::{self, GAP_CAUSE_DROPOUT, GapEvent, gap_kind};
 
 use crate::offline::DetectedGap;
 use crate::time::MissionTime;
@@ -55,6 +55,8 @@ pub struct GapDetector {
     open: Option<Open>,
     next_id: u64,
     seq: u64,
+    last_star_ns: Option<i64>,
+    last_gyro_ns: Option<i64>,
     /// Gaps found so far (closed or abandoned).
     pub gaps: Vec<DetectedGap>,
 }
@@ -69,8 +71,38 @@ impl GapDetector {
             open: None,
             next_id: 0,
             seq: 0,
+            last_star_ns: None,
+            last_gyro_ns: None,
             gaps: Vec::new(),
         }
+    }
+
+    /// Takes a gyro message from the bus: validated (a rejected one changes nothing and its
+    /// reason is returned); the first accepted one starts the data.
+    pub fn on_gyro_message(&mut self, m: &wire::GyroSample) -> Result<(), String> {
+        m.validate(self.last_gyro_ns).map_err(|e| e.to_string())?;
+        self.last_gyro_ns = Some(m.time_ns);
+        self.on_gyro_start(m.time_ns);
+        Ok(())
+    }
+
+    /// Takes a star message from the bus: validated (a rejected one changes nothing and its
+    /// reason is returned).
+    pub fn on_star_message(
+        &mut self,
+        m: &wire::StarFrame,
+        out: &mut Vec<GapEvent>,
+    ) -> Result<(), String> {
+        m.validate(self.last_star_ns).map_err(|e| e.to_string())?;
+        let status = StarStatus::from_code(m.status).map_err(|e| e.to_string())?;
+        self.last_star_ns = Some(m.time_ns);
+        self.on_star(m.time_ns, status, out);
+        Ok(())
+    }
+
+    /// The last accepted gyro epoch, ns.
+    pub fn last_gyro_ns(&self) -> Option<i64> {
+        self.last_gyro_ns
     }
 
     /// Whether the gyro stream's start is known (frames must wait for it: a gap can begin at

@@ -26,6 +26,7 @@ pub mod pipeline;
 pub mod plot;
 pub mod scenario;
 pub mod sim;
+pub mod splice_engine;
 pub mod streaming;
 pub mod tables;
 pub mod telemetry;

@@ -280,6 +280,11 @@ pub struct GapReport {
 }
 
 impl GapReport {
+    /// The report of a gap whose splice did not run (set `failure`).
+    pub fn unserved(gap: DetectedGap, window: (MissionTime, MissionTime)) -> Self {
+        GapReport::new(gap, window)
+    }
+
     /// The report of a gap before anything ran.
     fn new(gap: DetectedGap, window: (MissionTime, MissionTime)) -> Self {
         GapReport {

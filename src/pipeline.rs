@@ -13,14 +13,18 @@ use serde_json::json;
 use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
 use crate::formats::csv::FileMeta;
 use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry, write_product};
+use crate::gap_detector::{GapDetector, GapSettings};
 use crate::launch::{Launch, Source};
 use crate::metrics::{Metrics, in_gaps, metrics};
+use crate::offline::{DetectedGap, SpliceSettings};
 use crate::offline::{ProductRow, Source as RowSource};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::{SimData, Simulation};
+use crate::splice_engine::{Served, SpliceEngine};
 use crate::streaming::{Counters, FilterNode};
 use crate::units::ARCSEC;
 use crate::wire::{gyro_to_wire, star_to_wire};
+use padstream_messages::wire::gap_kind;
 
 /// The product file of a run, in its output directory.
 pub const PRODUCT_FILE: &str = "product.csv";
@@ -143,6 +147,83 @@ fn filter<const C: usize>(
     let mut out = Vec::with_capacity(gyro.len());
     node.poll(&mut out)?;
     Ok((out, node.counters))
+}
+
+/// What the streamed pipeline computes, run in one process in stream order.
+#[derive(Debug, Clone)]
+pub struct Streamed {
+    /// The filter's estimates, one per gyro epoch.
+    pub estimates: Vec<Estimate>,
+    /// The filter node's counters.
+    pub counters: Counters,
+    /// The gap detector's events.
+    pub gap_events: Vec<wire::GapEvent>,
+    /// The splices, in the order the batch node served them.
+    pub served: Vec<Served>,
+}
+
+/// The run's node logic fed the replays' messages in the order a paced replay sends them
+/// (each star frame before the gyro sample that is available after it): the filter, the gap
+/// detector, and the batch node's engine answering each closed or abandoned gap. The streamed
+/// pipeline computes the same, bit for bit.
+pub fn stream_offline<const P: usize>(
+    gyro: &[wire::GyroSample],
+    stars: &[wire::StarFrame],
+    tuning: FilterTuning,
+    gaps: GapSettings,
+    splice: SpliceSettings,
+    retention_s: f64,
+) -> Result<Streamed, EstimateError> {
+    let (estimates, counters) = filter::<P>(gyro, stars, tuning)?;
+    let mut detector = GapDetector::new(gaps);
+    let mut engine = SpliceEngine::<P>::new(tuning, splice, retention_s);
+    let mut gap_events = Vec::new();
+    let mut served = Vec::new();
+    let mut fresh = Vec::new();
+    let mut si = 0;
+    let request = |engine: &mut SpliceEngine<P>, events: &[wire::GapEvent]| {
+        for e in events {
+            if e.kind == gap_kind::CLOSED || e.kind == gap_kind::ABANDONED {
+                engine.request(e.gap_id, e.gap_id, gap_of(e));
+            }
+        }
+    };
+    for g in gyro {
+        while si < stars.len() && stars[si].time_ns <= g.time_ns.saturating_add(g.interval_ns) {
+            let _ = detector.on_star_message(&stars[si], &mut fresh);
+            engine.on_star(&stars[si]);
+            si += 1;
+        }
+        let _ = detector.on_gyro_message(g);
+        engine.on_gyro(g);
+        request(&mut engine, &fresh);
+        gap_events.append(&mut fresh);
+        engine.poll(&mut served)?;
+    }
+    for m in &stars[si..] {
+        let _ = detector.on_star_message(m, &mut fresh);
+        engine.on_star(m);
+    }
+    detector.on_end(detector.last_gyro_ns().unwrap_or(0), &mut fresh);
+    engine.on_end();
+    request(&mut engine, &fresh);
+    gap_events.append(&mut fresh);
+    engine.poll(&mut served)?;
+    Ok(Streamed {
+        estimates,
+        counters,
+        gap_events,
+        served,
+    })
+}
+
+/// The gap a closed or abandoned [`wire::GapEvent`] describes.
+pub fn gap_of(e: &wire::GapEvent) -> DetectedGap {
+    DetectedGap {
+        start: crate::time::MissionTime(e.start_ns),
+        end: crate::time::MissionTime(e.end_ns),
+        closed: e.kind == gap_kind::CLOSED,
+    }
 }
 
 /// The header of a run's product file: the same for the offline and the streamed run.

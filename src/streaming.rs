@@ -140,6 +140,18 @@ impl<const C: usize> FilterNode<C> {
         self.ekf.process(&self.events, out)
     }
 
+    /// As [`FilterNode::poll`], also appending the merged events behind the estimates to
+    /// `events` (what a batch node buffers).
+    pub fn poll_events(
+        &mut self,
+        events: &mut Vec<Event>,
+        out: &mut Vec<Estimate>,
+    ) -> Result<(), EstimateError> {
+        self.poll(out)?;
+        events.extend_from_slice(&self.events);
+        Ok(())
+    }
+
     /// As [`FilterNode::poll`], each estimate with the corrected body rate `(I − M̂)(ω̃ − b̂)`
     /// of its gyro sample (rad/s), as the attitude message carries it.
     pub fn poll_with_rates(

@@ -244,6 +244,17 @@ impl<const C: usize> EkfStream<C> {
         self.filter.as_ref()
     }
 
+    /// A copy of the stream's state without its innovation history: continuing it over the
+    /// same events gives the same filter, bit for bit.
+    pub fn checkpoint(&self) -> Self {
+        EkfStream {
+            filter: self.filter.clone(),
+            tuning: self.tuning,
+            pending: self.pending,
+            innovations: Vec::new(),
+        }
+    }
+
     /// Applies `events`, appending one estimate per record event (from the initialisation on).
     pub fn process(
         &mut self,
