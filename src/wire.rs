@@ -113,3 +113,93 @@ pub fn estimate_from_wire(m: &wire::AttitudeEstimate) -> Option<Estimate> {
         flags: m.flags,
     })
 }
+
+/// The wire code of a splice method (`None` for the EKFs, which do not splice).
+pub fn method_code(m: crate::offline::Method) -> Option<u8> {
+    use crate::offline::Method;
+    use wire::splice_method as c;
+    match m {
+        Method::Rts15 => Some(c::RTS15),
+        Method::Rts6 => Some(c::RTS6),
+        Method::Batch15 => Some(c::BATCH15),
+        Method::Batch6 => Some(c::BATCH6),
+        Method::Ekf6 | Method::Ekf15 => None,
+    }
+}
+
+/// The splice method of a wire code.
+pub fn method_of_code(code: u8) -> Option<crate::offline::Method> {
+    use crate::offline::Method;
+    use wire::splice_method as c;
+    match code {
+        c::RTS15 => Some(Method::Rts15),
+        c::RTS6 => Some(Method::Rts6),
+        c::BATCH15 => Some(Method::Batch15),
+        c::BATCH6 => Some(Method::Batch6),
+        _ => None,
+    }
+}
+
+/// A gap's splice as the chunks of its response: the replacing estimates (source `Splice`
+/// rows only; the degraded ones are implied), then the report on the last chunk.
+pub fn splice_to_chunks(
+    request_id: u64,
+    gap_id: u64,
+    splice: &crate::offline::GapSplice,
+    method: crate::offline::Method,
+) -> Vec<wire::SplicedChunk> {
+    use crate::offline::Source;
+    let r = &splice.report;
+    let code = method_code(method).unwrap_or(wire::splice_method::RTS15);
+    let spliced: Vec<&Estimate> = splice
+        .rows
+        .iter()
+        .filter(|row| matches!(row.source, Source::Splice(_)))
+        .map(|row| &row.estimate)
+        .collect();
+    let head = wire::SplicedChunk {
+        request_id,
+        gap_id,
+        gap_start_ns: r.gap.start.ns(),
+        gap_end_ns: r.gap.end.ns(),
+        replaced_until_ns: r.replaced_until.ns(),
+        method: code,
+        closed: u8::from(r.gap.closed),
+        ..wire::SplicedChunk::default()
+    };
+    let mut chunks: Vec<wire::SplicedChunk> = spliced
+        .chunks(wire::SPLICE_CHUNK_EPOCHS)
+        .enumerate()
+        .map(|(k, part)| {
+            let mut c = head;
+            c.chunk = k as u32;
+            c.epochs = part.len() as u32;
+            for (slot, e) in c.estimates.iter_mut().zip(part) {
+                *slot = estimate_to_wire(e, 0, 64 + code, &Vector3::zeros());
+            }
+            c
+        })
+        .collect();
+    if chunks.is_empty() {
+        chunks.push(head);
+    }
+    let last = chunks.len() - 1;
+    let c = &mut chunks[last];
+    c.last = 1;
+    c.consistent = u8::from(r.consistent);
+    c.failure = match &r.failure {
+        None => wire::splice_failure::NONE,
+        Some(f) if f.contains("longer than the buffer") => wire::splice_failure::BUFFER,
+        Some(_) => wire::splice_failure::METHOD,
+    };
+    let conv = r.convergence.as_ref();
+    c.converged = u8::from(conv.is_none_or(|c| c.converged) && r.failure.is_none());
+    c.final_cost = conv.map_or(0.0, |c| c.final_cost);
+    c.iterations = conv.map_or(0, |c| c.iterations as u32);
+    let rr = |check: &Option<crate::offline::EndCheck>| {
+        check.map_or([-1.0; 3], |c| c.r.map(f64::abs).into())
+    };
+    c.consistency_start = rr(&r.start_check);
+    c.consistency_end = rr(&r.end_check);
+    chunks
+}

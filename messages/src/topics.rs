@@ -15,7 +15,7 @@ pub enum Topic {
     Star,
     /// [`crate::wire::AttitudeEstimate`]s of the filter node (or a plug-in filter).
     AttitudeEkf,
-    /// [`crate::wire::AttitudeEstimate`]s of splices.
+    /// [`crate::wire::SplicedChunk`]s of the batch node (the segments it answered).
     AttitudeSplice,
     /// [`crate::wire::GapEvent`]s of the gap detector.
     Gap,
@@ -38,6 +38,10 @@ pub enum Stream {
     Star,
     /// The filter's estimates.
     AttitudeEkf,
+    /// The gap detector's events (its watermark: no gap not yet announced starts before it).
+    Gap,
+    /// The batch node's spliced segments.
+    Splice,
 }
 
 impl Topic {
@@ -54,9 +58,13 @@ impl Topic {
             Topic::End(Stream::Gyro) => "gyro/end",
             Topic::End(Stream::Star) => "star/end",
             Topic::End(Stream::AttitudeEkf) => "attitude/ekf/end",
+            Topic::End(Stream::Gap) => "gap/end",
+            Topic::End(Stream::Splice) => "attitude/splice/end",
             Topic::Watermark(Stream::Gyro) => "gyro/watermark",
             Topic::Watermark(Stream::Star) => "star/watermark",
             Topic::Watermark(Stream::AttitudeEkf) => "attitude/ekf/watermark",
+            Topic::Watermark(Stream::Gap) => "gap/watermark",
+            Topic::Watermark(Stream::Splice) => "attitude/splice/watermark",
         }
     }
 }
@@ -188,6 +196,10 @@ pub mod qos {
     pub const ATTITUDE_BUFFER: usize = 1024;
     /// Per-subscriber queue of gap events and health messages.
     pub const EVENT_BUFFER: usize = 64;
+    /// Per-subscriber queue of spliced chunks (64 epochs each: 1000 s of 10 Hz data).
+    pub const SPLICE_BUFFER: usize = 160;
+    /// Responses a splice request may have in flight to its client.
+    pub const SPLICE_RESPONSE_BUFFER: usize = 160;
     /// Late joiners get no history: a consumer must be connected before data flows.
     pub const HISTORY: usize = 0;
     /// Subscribers per service (product, recorder, gap detector, batch, plug-ins).

@@ -485,8 +485,22 @@ impl SpliceRequest {
     }
 }
 
-/// Up to [`SPLICE_CHUNK_EPOCHS`] epochs of a spliced segment; the last chunk (`last = 1`) also
-/// carries the convergence report and the end-consistency check.
+/// Why a splice did not replace the rows of its gap (`SplicedChunk::failure`).
+pub mod splice_failure {
+    /// It did (if `consistent`).
+    pub const NONE: u8 = 0;
+    /// The method failed (e.g. no valid star frame in the window).
+    pub const METHOD: u8 = 1;
+    /// The gap's window starts before the batch buffer's oldest data.
+    pub const BUFFER: u8 = 2;
+}
+
+/// Up to [`SPLICE_CHUNK_EPOCHS`] epochs of a spliced segment. A segment is every chunk of one
+/// request, in order; the last (`last = 1`) also carries the convergence report and the
+/// end-consistency check. Rows of the product strictly inside `(gap_start_ns,
+/// replaced_until_ns)` are replaced by the segment's epochs; rows there without an epoch (all
+/// of them when `consistent = 0`) are degraded. The batch node answers the gap detector's
+/// request with these and publishes the same on `<prefix>/attitude/splice` for the product.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("padstream/SplicedChunk/v1")]
@@ -495,32 +509,42 @@ pub struct SplicedChunk {
     pub request_id: u64,
     /// The gap.
     pub gap_id: u64,
+    /// The gap's start (last valid frame before), ns.
+    pub gap_start_ns: i64,
+    /// The gap's end (first valid frame after, or the end of the data), ns.
+    pub gap_end_ns: i64,
+    /// Rows before this epoch are replaced (the gap's end, or later while the EKF
+    /// re-converges), ns.
+    pub replaced_until_ns: i64,
     /// Chunk index, from 0.
     pub chunk: u32,
-    /// Epochs used in the arrays below (≤ [`SPLICE_CHUNK_EPOCHS`]).
+    /// Epochs used in `estimates` (≤ [`SPLICE_CHUNK_EPOCHS`]).
     pub epochs: u32,
-    /// Gyro epochs, ns, increasing.
-    pub time_ns: [i64; SPLICE_CHUNK_EPOCHS],
-    /// Attitudes `[x, y, z, w]`.
-    pub quaternion: [[f64; 4]; SPLICE_CHUNK_EPOCHS],
-    /// 1-sigma per body axis, rad.
-    pub sigma_rad: [[f64; 3]; SPLICE_CHUNK_EPOCHS],
-    /// Last chunk only: |R| per axis at the gap's start (splice − EKF over combined 1-sigma).
+    /// The spliced estimates, time increasing (`filter_id` = 64 + [`splice_method`]).
+    pub estimates: [AttitudeEstimate; SPLICE_CHUNK_EPOCHS],
+    /// Last chunk only: |R| per axis at the gap's start (splice − EKF over combined 1-sigma;
+    /// −1: no check there).
     pub consistency_start: [f64; 3],
-    /// Last chunk only: the same at the gap's end.
+    /// Last chunk only: the same where the rows rejoin the EKF (−1 for an abandoned gap).
     pub consistency_end: [f64; 3],
     /// Last chunk only: the batch's final cost (0 for smoothers).
     pub final_cost: f64,
     /// Last chunk only: the batch's iterations (0 for smoothers).
     pub iterations: u32,
+    /// [`splice_method`].
+    pub method: u8,
     /// 1 on the last chunk.
     pub last: u8,
     /// Last chunk only: 1 if the method converged (smoothers: 1).
     pub converged: u8,
     /// Last chunk only: 1 if both ends passed |R| ≤ 3.
     pub consistent: u8,
+    /// [`splice_failure`].
+    pub failure: u8,
+    /// 1 if the gap closed (valid frames resumed), 0 if abandoned at the end of the data.
+    pub closed: u8,
     /// Zero.
-    pub _reserved: u8,
+    pub _reserved: [u8; 2],
 }
 
 impl Default for SplicedChunk {
@@ -528,19 +552,23 @@ impl Default for SplicedChunk {
         SplicedChunk {
             request_id: 0,
             gap_id: 0,
+            gap_start_ns: 0,
+            gap_end_ns: 0,
+            replaced_until_ns: 0,
             chunk: 0,
             epochs: 0,
-            time_ns: [0; SPLICE_CHUNK_EPOCHS],
-            quaternion: [[0.0; 4]; SPLICE_CHUNK_EPOCHS],
-            sigma_rad: [[0.0; 3]; SPLICE_CHUNK_EPOCHS],
+            estimates: [AttitudeEstimate::default(); SPLICE_CHUNK_EPOCHS],
             consistency_start: [0.0; 3],
             consistency_end: [0.0; 3],
             final_cost: 0.0,
             iterations: 0,
+            method: 0,
             last: 0,
             converged: 0,
             consistent: 0,
-            _reserved: 0,
+            failure: 0,
+            closed: 0,
+            _reserved: [0; 2],
         }
     }
 }
@@ -548,31 +576,27 @@ impl Default for SplicedChunk {
 /// Why a [`SplicedChunk`] is rejected.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum SplicedChunkError {
-    /// More epochs than the arrays hold.
+    /// More epochs than the array holds.
     #[error("{0} epochs in one chunk (at most {SPLICE_CHUNK_EPOCHS})")]
     TooManyEpochs(u32),
-    /// An epoch's quaternion is not a wire attitude.
+    /// An epoch's estimate is malformed.
     #[error("epoch {index}: {source}")]
-    Quaternion {
+    Estimate {
         /// Epoch index.
         index: usize,
         /// The problem.
-        source: QuaternionError,
+        source: AttitudeEstimateError,
     },
-    /// An epoch's sigma is negative or not finite.
-    #[error("epoch {index}: sigma is negative or not finite")]
-    BadSigma {
+    /// An epoch lies outside `(gap_start_ns, replaced_until_ns)`.
+    #[error("epoch {index} at {time_ns} ns is outside the replaced span")]
+    OutsideSpan {
         /// Epoch index.
         index: usize,
+        /// Its time.
+        time_ns: i64,
     },
-    /// Epoch times do not increase.
-    #[error("epoch {index}: time does not increase")]
-    TimeNotIncreasing {
-        /// Epoch index.
-        index: usize,
-    },
-    /// A flag byte is neither 0 nor 1.
-    #[error("flag `{0}` is not 0 or 1")]
+    /// A flag byte is neither 0 nor 1, or a code is unknown.
+    #[error("field `{0}` has an invalid value")]
     BadFlag(&'static str),
 }
 
@@ -583,27 +607,36 @@ impl SplicedChunk {
         if n > SPLICE_CHUNK_EPOCHS {
             return Err(SplicedChunkError::TooManyEpochs(self.epochs));
         }
-        for index in 0..n {
-            check_quaternion(&self.quaternion[index])
-                .map_err(|source| SplicedChunkError::Quaternion { index, source })?;
-            if self.sigma_rad[index]
-                .iter()
-                .any(|v| !(v.is_finite() && *v >= 0.0))
-            {
-                return Err(SplicedChunkError::BadSigma { index });
+        let mut previous = None;
+        for (index, e) in self.estimates[..n].iter().enumerate() {
+            e.validate(previous)
+                .map_err(|source| SplicedChunkError::Estimate { index, source })?;
+            if e.time_ns <= self.gap_start_ns || e.time_ns >= self.replaced_until_ns {
+                return Err(SplicedChunkError::OutsideSpan {
+                    index,
+                    time_ns: e.time_ns,
+                });
             }
-            if index > 0 && self.time_ns[index] <= self.time_ns[index - 1] {
-                return Err(SplicedChunkError::TimeNotIncreasing { index });
-            }
+            previous = Some(e.time_ns);
         }
         for (name, v) in [
             ("last", self.last),
             ("converged", self.converged),
             ("consistent", self.consistent),
+            ("closed", self.closed),
         ] {
             if v > 1 {
                 return Err(SplicedChunkError::BadFlag(name));
             }
+        }
+        if self.method > splice_method::BATCH6 {
+            return Err(SplicedChunkError::BadFlag("method"));
+        }
+        if self.failure > splice_failure::BUFFER {
+            return Err(SplicedChunkError::BadFlag("failure"));
+        }
+        if self.replaced_until_ns < self.gap_start_ns {
+            return Err(SplicedChunkError::BadFlag("replaced_until_ns"));
         }
         Ok(())
     }
@@ -911,17 +944,29 @@ mod tests {
 
         let mut c = SplicedChunk {
             epochs: 2,
+            gap_start_ns: 5,
+            replaced_until_ns: 30,
             ..SplicedChunk::default()
         };
-        c.time_ns[..2].copy_from_slice(&[10, 20]);
-        c.quaternion[0] = [0.0, 0.0, 0.0, 1.0];
-        c.quaternion[1] = [0.0, 0.0, 0.0, 1.0];
+        for (k, t) in [10, 20].into_iter().enumerate() {
+            c.estimates[k] = AttitudeEstimate {
+                time_ns: t,
+                quaternion: [0.0, 0.0, 0.0, 1.0],
+                sigma_rad: [1e-6; 3],
+                ..AttitudeEstimate::default()
+            };
+        }
         assert_eq!(c.validate(), Ok(()));
-        c.time_ns[1] = 10;
-        assert_eq!(
+        c.estimates[1].time_ns = 10;
+        assert!(matches!(
             c.validate(),
-            Err(SplicedChunkError::TimeNotIncreasing { index: 1 })
-        );
+            Err(SplicedChunkError::Estimate { index: 1, .. })
+        ));
+        c.estimates[1].time_ns = 30;
+        assert!(matches!(
+            c.validate(),
+            Err(SplicedChunkError::OutsideSpan { index: 1, .. })
+        ));
         c.epochs = 65;
         assert_eq!(c.validate(), Err(SplicedChunkError::TooManyEpochs(65)));
     }

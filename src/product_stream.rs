@@ -1,0 +1,524 @@
+//! The product node's logic: one row per gyro epoch, in time order, with starless intervals
+//! replaced by their splices as they arrive.
+//!
+//! Rows are held back until nothing can change them any more: until the gap detector's
+//! watermark has passed them (no gap not yet announced can contain them: a gap starts at a
+//! valid frame the detector has seen) and, for every announced gap starting before them,
+//! until its splice has arrived — or has timed out, in mission time: when the EKF rows have
+//! reached the gap's end + post margin + timeout. A splice's rows replace the EKF's strictly
+//! inside `(gap start, replaced until)`; rows there without a spliced epoch (all of them if
+//! the splice failed its consistency check, or timed out) keep the EKF estimate, flagged
+//! `degraded`. Gaps apply in id order, as the offline pipeline applies them, so the product
+//! equals the offline one whenever every splice arrived.
+
+use std::collections::VecDeque;
+
+use padstream_messages::wire::{self, gap_kind};
+
+use crate::estimators::Estimate;
+use crate::offline::{DetectedGap, Method, ProductRow, Source};
+use crate::time::MissionTime;
+use crate::wire::{estimate_from_wire, method_of_code};
+
+/// A gap's splice as the product receives it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpliceOutcome {
+    /// The gap's identifier.
+    pub gap_id: u64,
+    /// The gap.
+    pub gap: DetectedGap,
+    /// Rows strictly inside `(gap.start, until)` are replaced (or degraded).
+    pub until: MissionTime,
+    /// The spliced estimates, time increasing.
+    pub rows: Vec<Estimate>,
+    /// The method.
+    pub method: Method,
+    /// Both ends passed the consistency check (and a batch converged).
+    pub consistent: bool,
+    /// [`wire::splice_failure`] code.
+    pub failure: u8,
+    /// |R| per axis at the start and where the rows rejoin the EKF (−1: no check).
+    pub consistency: ([f64; 3], [f64; 3]),
+}
+
+/// Why a segment of chunks is unusable.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SegmentError {
+    /// A chunk failed validation.
+    #[error("chunk {chunk}: {reason}")]
+    Chunk {
+        /// Chunk index.
+        chunk: u32,
+        /// Why.
+        reason: String,
+    },
+    /// Chunks missing, out of order, or from different requests.
+    #[error("chunks out of sequence (expected {expected}, got {got})")]
+    Sequence {
+        /// The index expected.
+        expected: u32,
+        /// The index received.
+        got: u32,
+    },
+}
+
+/// Collects one request's chunks into a [`SpliceOutcome`].
+#[derive(Debug, Clone, Default)]
+pub struct SegmentBuilder {
+    rows: Vec<Estimate>,
+    next: u32,
+}
+
+impl SegmentBuilder {
+    /// Adds the next chunk; the outcome once the last one came.
+    pub fn push(&mut self, c: &wire::SplicedChunk) -> Result<Option<SpliceOutcome>, SegmentError> {
+        let bad = |reason: String| SegmentError::Chunk {
+            chunk: c.chunk,
+            reason,
+        };
+        c.validate().map_err(|e| bad(e.to_string()))?;
+        if c.chunk != self.next {
+            return Err(SegmentError::Sequence {
+                expected: self.next,
+                got: c.chunk,
+            });
+        }
+        if let (Some(prev), Some(first)) = (self.rows.last(), c.estimates.first())
+            && c.epochs > 0
+            && first.time_ns <= prev.time.ns()
+        {
+            return Err(bad("epochs do not follow the previous chunk's".into()));
+        }
+        self.next += 1;
+        for m in &c.estimates[..c.epochs as usize] {
+            self.rows
+                .push(estimate_from_wire(m).ok_or_else(|| bad("unconvertible estimate".into()))?);
+        }
+        if c.last == 0 {
+            return Ok(None);
+        }
+        let method = method_of_code(c.method).ok_or_else(|| bad("unknown method".into()))?;
+        Ok(Some(SpliceOutcome {
+            gap_id: c.gap_id,
+            gap: DetectedGap {
+                start: MissionTime(c.gap_start_ns),
+                end: MissionTime(c.gap_end_ns),
+                closed: c.closed == 1,
+            },
+            until: MissionTime(c.replaced_until_ns),
+            rows: std::mem::take(&mut self.rows),
+            method,
+            consistent: c.consistent == 1,
+            failure: c.failure,
+            consistency: (c.consistency_start, c.consistency_end),
+        }))
+    }
+}
+
+/// What became of one gap in the product.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct GapSummary {
+    /// Identifier.
+    pub id: u64,
+    /// `sun`, `moon`, `no_stars` or `dropout`.
+    pub cause: String,
+    /// Last valid frame before, s.
+    pub start_s: f64,
+    /// First valid frame after (or the end of the data), s.
+    pub end_s: f64,
+    /// `closed` or `abandoned` (or `open` if the run ended before the detector said).
+    pub state: String,
+    /// The splice method, if a splice arrived.
+    pub method: Option<String>,
+    /// Whether it passed the consistency check.
+    pub consistent: bool,
+    /// |R| per axis at the gap's start and end.
+    pub consistency_start: Option<[f64; 3]>,
+    /// See `consistency_start`.
+    pub consistency_end: Option<[f64; 3]>,
+    /// Why not spliced: `method failed`, `longer than the batch buffer`, `timed out`, or none.
+    pub failure: Option<String>,
+    /// Rows replaced by the splice.
+    pub spliced_rows: usize,
+    /// Rows flagged degraded.
+    pub degraded_rows: usize,
+    /// The product's mission time when the splice arrived, minus the gap's end, s (streamed).
+    pub latency_mission_s: Option<f64>,
+    /// Wall time from the gap's close to its rows written, s (streamed).
+    pub latency_wall_s: Option<f64>,
+}
+
+#[derive(Debug, Clone)]
+struct GapState {
+    id: u64,
+    start: MissionTime,
+    end: Option<MissionTime>,
+    kind: u8,
+    cause: u8,
+    outcome: Option<SpliceOutcome>,
+    timed_out: bool,
+    arrived_at: Option<MissionTime>,
+    spliced: usize,
+    degraded: usize,
+}
+
+impl GapState {
+    fn resolved(&self) -> bool {
+        self.outcome.is_some() || self.timed_out
+    }
+
+    /// Rows strictly inside `(start, until)` are this gap's.
+    fn until(&self) -> MissionTime {
+        match (&self.outcome, self.end) {
+            (Some(o), _) => o.until,
+            (None, Some(e)) => e,
+            (None, None) => MissionTime(i64::MAX),
+        }
+    }
+}
+
+/// The assembler. Feed it estimates, gap events, the gap detector's watermarks and splice
+/// outcomes in any interleaving; it emits the rows that are final.
+#[derive(Debug, Clone)]
+pub struct ProductAssembler {
+    held: VecDeque<Estimate>,
+    release: Option<MissionTime>,
+    release_all: bool,
+    gaps: Vec<GapState>,
+    patience_ns: i64,
+    latest: Option<MissionTime>,
+}
+
+impl ProductAssembler {
+    /// An assembler that gives up on a splice once the rows reach the gap's end plus
+    /// `patience_s` (the post margin plus the timeout).
+    pub fn new(patience_s: f64) -> Self {
+        ProductAssembler {
+            held: VecDeque::new(),
+            release: None,
+            release_all: false,
+            gaps: Vec::new(),
+            patience_ns: (patience_s * 1e9) as i64,
+            latest: None,
+        }
+    }
+
+    /// The next EKF estimate (time order).
+    pub fn on_estimate(&mut self, e: Estimate) {
+        self.latest = Some(e.time);
+        self.held.push_back(e);
+    }
+
+    /// Rows held back.
+    pub fn held(&self) -> usize {
+        self.held.len()
+    }
+
+    /// A gap event (validated).
+    pub fn on_gap_event(&mut self, e: &wire::GapEvent) {
+        let g = match self.gaps.iter_mut().find(|g| g.id == e.gap_id) {
+            Some(g) => g,
+            None => {
+                self.gaps.push(GapState {
+                    id: e.gap_id,
+                    start: MissionTime(e.start_ns),
+                    end: None,
+                    kind: e.kind,
+                    cause: e.cause,
+                    outcome: None,
+                    timed_out: false,
+                    arrived_at: None,
+                    spliced: 0,
+                    degraded: 0,
+                });
+                self.gaps.sort_by_key(|g| g.id);
+                let Some(g) = self.gaps.iter_mut().find(|g| g.id == e.gap_id) else {
+                    return;
+                };
+                g
+            }
+        };
+        g.kind = e.kind;
+        if e.kind != gap_kind::OPENED {
+            g.end = Some(MissionTime(e.end_ns));
+        }
+    }
+
+    /// The gap detector's watermark: no gap it has not announced starts before `t`.
+    pub fn on_release(&mut self, t: MissionTime) {
+        self.release = Some(self.release.map_or(t, |r| r.max(t)));
+    }
+
+    /// The gap detector has ended: every gap is announced.
+    pub fn on_release_all(&mut self) {
+        self.release_all = true;
+    }
+
+    /// A splice arrived.
+    pub fn on_outcome(&mut self, o: SpliceOutcome) {
+        let latest = self.latest;
+        if let Some(g) = self.gaps.iter_mut().find(|g| g.id == o.gap_id) {
+            if !g.timed_out {
+                g.arrived_at = latest;
+                g.outcome = Some(o);
+            }
+        } else {
+            // The splice overtook the gap's events: keep it for when they come.
+            self.gaps.push(GapState {
+                id: o.gap_id,
+                start: o.gap.start,
+                end: Some(o.gap.end),
+                kind: if o.gap.closed {
+                    gap_kind::CLOSED
+                } else {
+                    gap_kind::ABANDONED
+                },
+                cause: wire::GAP_CAUSE_DROPOUT,
+                outcome: Some(o),
+                timed_out: false,
+                arrived_at: latest,
+                spliced: 0,
+                degraded: 0,
+            });
+            self.gaps.sort_by_key(|g| g.id);
+        }
+    }
+
+    /// Every input has ended: splices still missing time out, and all rows are released.
+    pub fn finish(&mut self) {
+        self.release_all = true;
+        for g in self.gaps.iter_mut().filter(|g| !g.resolved()) {
+            g.timed_out = true;
+        }
+    }
+
+    /// Appends the rows that are final to `out`.
+    pub fn drain(&mut self, out: &mut Vec<ProductRow>) {
+        let latest = self.latest.map_or(i64::MIN, MissionTime::ns);
+        for g in self.gaps.iter_mut().filter(|g| !g.resolved()) {
+            if let Some(end) = g.end
+                && latest > end.ns().saturating_add(self.patience_ns)
+            {
+                g.timed_out = true;
+            }
+        }
+        while let Some(e) = self.held.front().copied() {
+            let t = e.time;
+            if !self.release_all && self.release.is_none_or(|r| t > r) {
+                break;
+            }
+            if self.gaps.iter().any(|g| !g.resolved() && g.start < t) {
+                break;
+            }
+            let mut row = ProductRow {
+                estimate: e,
+                source: Source::Ekf,
+            };
+            let mut owner = None;
+            for (k, g) in self.gaps.iter().enumerate() {
+                if g.start < t && t < g.until() {
+                    owner = Some(k);
+                    row = match g.outcome.as_ref().and_then(|o| {
+                        o.rows
+                            .binary_search_by_key(&t, |r| r.time)
+                            .ok()
+                            .map(|i| (o.rows[i], o.method))
+                    }) {
+                        Some((s, m)) => ProductRow {
+                            estimate: s,
+                            source: Source::Splice(m),
+                        },
+                        _ => ProductRow {
+                            estimate: e,
+                            source: Source::Degraded,
+                        },
+                    };
+                }
+            }
+            if let Some(k) = owner {
+                if row.source == Source::Degraded {
+                    self.gaps[k].degraded += 1;
+                } else {
+                    self.gaps[k].spliced += 1;
+                }
+            }
+            out.push(row);
+            self.held.pop_front();
+        }
+    }
+
+    /// The gaps so far (latencies left for the node to fill in).
+    pub fn summaries(&self) -> Vec<GapSummary> {
+        self.gaps
+            .iter()
+            .map(|g| {
+                let o = g.outcome.as_ref();
+                let failure = if g.timed_out {
+                    Some("timed out".to_string())
+                } else {
+                    o.and_then(|o| match o.failure {
+                        wire::splice_failure::METHOD => Some("method failed".to_string()),
+                        wire::splice_failure::BUFFER => {
+                            Some("longer than the batch buffer".to_string())
+                        }
+                        _ if !o.consistent => Some("inconsistent".to_string()),
+                        _ => None,
+                    })
+                };
+                let check = |r: [f64; 3]| (r[0] >= 0.0).then_some(r);
+                GapSummary {
+                    id: g.id,
+                    cause: cause_name(g.cause).to_string(),
+                    start_s: g.start.as_secs_f64(),
+                    end_s: g.end.map_or(f64::NAN, MissionTime::as_secs_f64),
+                    state: match g.kind {
+                        gap_kind::CLOSED => "closed",
+                        gap_kind::ABANDONED => "abandoned",
+                        _ => "open",
+                    }
+                    .to_string(),
+                    method: o.map(|o| o.method.to_string()),
+                    consistent: o.is_some_and(|o| o.consistent) && !g.timed_out,
+                    consistency_start: o.and_then(|o| check(o.consistency.0)),
+                    consistency_end: o.and_then(|o| check(o.consistency.1)),
+                    failure,
+                    spliced_rows: g.spliced,
+                    degraded_rows: g.degraded,
+                    latency_mission_s: match (g.arrived_at, g.end) {
+                        (Some(a), Some(e)) => Some((a.ns() - e.ns()) as f64 * 1e-9),
+                        _ => None,
+                    },
+                    latency_wall_s: None,
+                }
+            })
+            .collect()
+    }
+}
+
+/// The name of a gap cause code.
+pub fn cause_name(code: u8) -> &'static str {
+    use padstream_messages::StarStatus;
+    match StarStatus::from_code(code) {
+        Ok(StarStatus::Sun) => "sun",
+        Ok(StarStatus::Moon) => "moon",
+        Ok(StarStatus::NoStars) => "no_stars",
+        _ => "dropout",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimators::{C15, FilterTuning};
+    use crate::gap_detector::GapSettings;
+    use crate::offline::{SpliceSettings, apply_splice};
+    use crate::pipeline::stream_offline;
+    use crate::scenario::Scenario;
+    use crate::sim::Simulation;
+    use crate::wire::{gyro_to_wire, splice_to_chunks, star_to_wire};
+
+    /// The node logic fed estimates, gap events, watermarks and chunked splices in a bus-like
+    /// interleaving (splices arriving late) writes exactly the offline rows, and holds back
+    /// what a splice may still change.
+    #[test]
+    fn assembled_rows_equal_the_offline_splice() {
+        let mut s = Scenario::from_file(std::path::Path::new("launch/scenarios/starless_800.toml"))
+            .unwrap();
+        s.duration = 5800.0;
+        let d = Simulation::new(s.sim_config().unwrap()).collect_all();
+        let gyro: Vec<_> = d.gyro.iter().map(gyro_to_wire).collect();
+        let stars: Vec<_> = d.stars.iter().map(star_to_wire).collect();
+        let settings = SpliceSettings::default();
+        let run = stream_offline::<C15>(
+            &gyro,
+            &stars,
+            FilterTuning::default(),
+            GapSettings::default(),
+            settings,
+            17_400.0,
+        )
+        .unwrap();
+        let mut expected: Vec<ProductRow> = run
+            .estimates
+            .iter()
+            .map(|e| ProductRow {
+                estimate: *e,
+                source: Source::Ekf,
+            })
+            .collect();
+        for sv in &run.served {
+            apply_splice(&mut expected, &sv.splice);
+        }
+        let closed = run
+            .gap_events
+            .iter()
+            .find(|e| e.kind == gap_kind::CLOSED)
+            .unwrap();
+        let start = MissionTime(closed.start_ns);
+
+        let mut a = ProductAssembler::new(settings.post_margin_s + 1800.0);
+        let mut out = Vec::new();
+        let mut events = run.gap_events.iter().peekable();
+        let mut outcome = None;
+        let valid: Vec<i64> = d
+            .stars
+            .iter()
+            .filter(|f| f.status().is_valid())
+            .map(|f| f.time.ns())
+            .collect();
+        for e in &run.estimates {
+            a.on_estimate(*e);
+            // The detector's watermark (its last valid frame) trails the rows by 2 s; its
+            // events come when due.
+            let seen = e.time.ns() - 2_000_000_000;
+            let k = valid.partition_point(|&t| t <= seen);
+            if k > 0 {
+                a.on_release(MissionTime(valid[k - 1]));
+            }
+            while let Some(g) = events.next_if(|g| g.end_ns <= e.time.ns()) {
+                a.on_gap_event(g);
+            }
+            a.drain(&mut out);
+            // The splice arrives 100 s after its window is complete.
+            let ready = closed.end_ns + ((settings.post_margin_s + 100.0) * 1e9) as i64;
+            if outcome.is_none() && e.time.ns() >= ready {
+                assert!(
+                    out.last().is_some_and(|r| r.estimate.time <= start),
+                    "rows after the gap's start were written before its splice"
+                );
+                let mut b = SegmentBuilder::default();
+                let sv = &run.served[0];
+                for c in splice_to_chunks(sv.request_id, sv.gap_id, &sv.splice, settings.method) {
+                    outcome = b.push(&c).unwrap().or(outcome.take());
+                }
+                a.on_outcome(outcome.clone().unwrap());
+            }
+        }
+        for g in events {
+            a.on_gap_event(g);
+        }
+        a.finish();
+        a.drain(&mut out);
+        assert_eq!(a.held(), 0);
+        assert_eq!(out.len(), expected.len());
+        // What the product file holds (the wire has no calibration 1-sigma).
+        let written = |r: &ProductRow| {
+            let e = &r.estimate;
+            (
+                e.time,
+                e.attitude,
+                e.attitude_sigma,
+                e.calibration,
+                e.flags,
+                r.source,
+            )
+        };
+        if let Some(k) = (0..out.len()).find(|&k| written(&out[k]) != written(&expected[k])) {
+            panic!("row {k} differs:\n{:?}\n{:?}", out[k], expected[k]);
+        }
+        let sum = a.summaries();
+        assert_eq!(sum.len(), 1);
+        assert!(sum[0].consistent && sum[0].spliced_rows > 7000, "{sum:?}");
+        assert_eq!(sum[0].cause, "sun");
+    }
+}
