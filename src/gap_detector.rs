@@ -57,6 +57,8 @@ pub struct GapDetector {
     seq: u64,
     last_star_ns: Option<i64>,
     last_gyro_ns: Option<i64>,
+    /// Frames that came before the first gyro sample, held until it comes.
+    early: Vec<(i64, StarStatus)>,
     /// Gaps found so far (closed or abandoned).
     pub gaps: Vec<DetectedGap>,
 }
@@ -73,16 +75,26 @@ impl GapDetector {
             seq: 0,
             last_star_ns: None,
             last_gyro_ns: None,
+            early: Vec::new(),
             gaps: Vec::new(),
         }
     }
 
     /// Takes a gyro message from the bus: validated (a rejected one changes nothing and its
     /// reason is returned); the first accepted one starts the data.
-    pub fn on_gyro_message(&mut self, m: &wire::GyroSample) -> Result<(), String> {
+    pub fn on_gyro_message(
+        &mut self,
+        m: &wire::GyroSample,
+        out: &mut Vec<GapEvent>,
+    ) -> Result<(), String> {
         m.validate(self.last_gyro_ns).map_err(|e| e.to_string())?;
         self.last_gyro_ns = Some(m.time_ns);
-        self.on_gyro_start(m.time_ns);
+        if !self.started() {
+            self.on_gyro_start(m.time_ns);
+            for (t, status) in std::mem::take(&mut self.early) {
+                self.on_star(t, status, out);
+            }
+        }
         Ok(())
     }
 
@@ -96,8 +108,19 @@ impl GapDetector {
         m.validate(self.last_star_ns).map_err(|e| e.to_string())?;
         let status = StarStatus::from_code(m.status).map_err(|e| e.to_string())?;
         self.last_star_ns = Some(m.time_ns);
-        self.on_star(m.time_ns, status, out);
+        // Whether frames or the first gyro sample come first must not matter.
+        if self.started() {
+            self.on_star(m.time_ns, status, out);
+        } else {
+            self.early.push((m.time_ns, status));
+        }
         Ok(())
+    }
+
+    /// No gap this detector has not announced yet can contain a time at or before this, ns
+    /// (a gap starts at the last valid frame): the product may write rows up to it.
+    pub fn release_ns(&self) -> Option<i64> {
+        self.last_valid_ns
     }
 
     /// The last accepted gyro epoch, ns.
@@ -230,6 +253,11 @@ impl GapDetector {
     /// Both streams ended; `gyro_end_ns` is the last gyro epoch. A gap still open, or a silence
     /// longer than the threshold at the end, is abandoned.
     pub fn on_end(&mut self, gyro_end_ns: i64, out: &mut Vec<GapEvent>) {
+        if !self.started() {
+            // No gyro data: nothing to find gaps in.
+            self.early.clear();
+            return;
+        }
         self.check_open(gyro_end_ns, out);
         if let Some(o) = self.open.take() {
             out.push(self.event(o.id, o.start_ns, gyro_end_ns, gap_kind::ABANDONED, o.cause));

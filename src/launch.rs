@@ -93,6 +93,10 @@ pub enum NodeKind {
     StarReplay,
     /// The filter.
     Ekf,
+    /// Finds starless intervals and asks the batch node to splice them.
+    GapDetector,
+    /// Buffers the streams and splices over gaps on request.
+    Batch,
     /// Writes the attitude product.
     Product,
 }
@@ -141,6 +145,50 @@ fn default_states() -> u8 {
     15
 }
 
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawGaps {
+    threshold: Option<f64>,
+    close_after: Option<u32>,
+}
+
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawSplice {
+    method: Option<String>,
+    pre_margin: Option<f64>,
+    post_margin: Option<f64>,
+    retention: Option<f64>,
+    timeout: Option<f64>,
+}
+
+/// How starless intervals are found and spliced (`[gaps]`, `[splice]`); used when the run has
+/// a gap-detector and a batch node.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpliceConfig {
+    /// Gap detection (`[gaps] threshold` s, default 10; `close_after` frames, default 1).
+    pub gaps: crate::gap_detector::GapSettings,
+    /// The splice (`[splice] method` = rts15|rts6|batch15|batch6, `pre_margin`/`post_margin`
+    /// s, default 1500 each).
+    pub splice: crate::offline::SpliceSettings,
+    /// Mission time the batch node keeps (`[splice] retention` s, default 3 orbits = 17400).
+    pub retention_s: f64,
+    /// The product gives up on a splice when its rows reach the gap's end + post margin +
+    /// this (`[splice] timeout` s of mission time, default 1800).
+    pub timeout_s: f64,
+}
+
+impl Default for SpliceConfig {
+    fn default() -> Self {
+        SpliceConfig {
+            gaps: crate::gap_detector::GapSettings::default(),
+            splice: crate::offline::SpliceSettings::default(),
+            retention_s: 17_400.0,
+            timeout_s: 1800.0,
+        }
+    }
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(untagged)]
 enum RawSpeed {
@@ -157,6 +205,10 @@ struct RawLaunch {
     source: RawSource,
     #[serde(default)]
     filter: Option<RawFilter>,
+    #[serde(default)]
+    gaps: RawGaps,
+    #[serde(default)]
+    splice: RawSplice,
     #[serde(default)]
     node: Vec<NodeSpec>,
 }
@@ -177,6 +229,8 @@ pub struct Launch {
     pub duration: Option<f64>,
     /// Filter states: 6 or 15.
     pub states: u8,
+    /// Gap detection and splicing.
+    pub splice: SpliceConfig,
     /// The nodes.
     pub nodes: Vec<NodeSpec>,
     /// The launch file.
@@ -184,6 +238,12 @@ pub struct Launch {
 }
 
 impl Launch {
+    /// Whether the run splices: it has a gap-detector and a batch node.
+    pub fn splices(&self) -> bool {
+        let has = |k: NodeKind| self.nodes.iter().any(|n| n.kind == k);
+        has(NodeKind::GapDetector) && has(NodeKind::Batch)
+    }
+
     /// Reads and checks a launch file.
     pub fn from_file(path: &Path) -> Result<Launch, LaunchError> {
         let file = path.display().to_string();
@@ -239,6 +299,39 @@ impl Launch {
                 ));
             }
         }
+        let positive = |key: &str, v: Option<f64>, default: f64| match v {
+            None => Ok(default),
+            Some(x) if x.is_finite() && x > 0.0 => Ok(x),
+            Some(x) => Err(invalid(
+                key,
+                format!("{x} is not a positive number of seconds"),
+            )),
+        };
+        let mut splice = SpliceConfig::default();
+        splice.gaps.threshold_ns =
+            (positive("gaps.threshold", raw.gaps.threshold, 10.0)? * 1e9) as i64;
+        splice.gaps.close_after = match raw.gaps.close_after {
+            None => 1,
+            Some(0) => return Err(invalid("gaps.close_after", "must be at least 1".into())),
+            Some(n) => n,
+        };
+        if let Some(m) = &raw.splice.method {
+            let method: crate::offline::Method =
+                m.parse().map_err(|e: String| invalid("splice.method", e))?;
+            if crate::wire::method_code(method).is_none() {
+                return Err(invalid(
+                    "splice.method",
+                    format!("`{m}` does not splice (rts15, rts6, batch15, batch6)"),
+                ));
+            }
+            splice.splice.method = method;
+        }
+        splice.splice.pre_margin_s = positive("splice.pre_margin", raw.splice.pre_margin, 1500.0)?;
+        splice.splice.post_margin_s =
+            positive("splice.post_margin", raw.splice.post_margin, 1500.0)?;
+        splice.splice.gap_threshold_s = splice.gaps.threshold_ns as f64 * 1e-9;
+        splice.retention_s = positive("splice.retention", raw.splice.retention, 17_400.0)?;
+        splice.timeout_s = positive("splice.timeout", raw.splice.timeout, 1800.0)?;
         let states = raw.filter.map_or(15, |f| f.states);
         if states != 6 && states != 15 {
             return Err(invalid("filter.states", format!("{states} is not 6 or 15")));
@@ -258,6 +351,7 @@ impl Launch {
             source,
             duration,
             states,
+            splice,
             nodes: raw.node,
             file: path.to_path_buf(),
         })
@@ -302,6 +396,21 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("source.duration"), "{e}");
+        let spl = parse(
+            &(GOOD.to_string()
+                + "[splice]\nmethod = \"batch6\"\nretention = 9000.0\n[gaps]\nclose_after = 3\n"),
+        )
+        .unwrap();
+        assert_eq!(spl.splice.splice.method, crate::offline::Method::Batch6);
+        assert_eq!(spl.splice.retention_s, 9000.0);
+        assert_eq!(spl.splice.gaps.close_after, 3);
+        let e = parse(&(GOOD.to_string() + "[splice]\nmethod = \"ekf15\"\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("splice.method") && e.contains("does not splice"),
+            "{e}"
+        );
         let e = parse(&GOOD.replace("out =", "ouput ="))
             .unwrap_err()
             .to_string();

@@ -18,11 +18,13 @@ use crate::launch::{Launch, Source};
 use crate::metrics::{Metrics, in_gaps, metrics};
 use crate::offline::{DetectedGap, SpliceSettings};
 use crate::offline::{ProductRow, Source as RowSource};
+use crate::product_stream::{GapSummary, ProductAssembler, SegmentBuilder};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::{SimData, Simulation};
 use crate::splice_engine::{Served, SpliceEngine};
 use crate::streaming::{Counters, FilterNode};
 use crate::units::ARCSEC;
+use crate::wire::splice_to_chunks;
 use crate::wire::{gyro_to_wire, star_to_wire};
 use padstream_messages::wire::gap_kind;
 
@@ -194,7 +196,7 @@ pub fn stream_offline<const P: usize>(
             engine.on_star(&stars[si]);
             si += 1;
         }
-        let _ = detector.on_gyro_message(g);
+        let _ = detector.on_gyro_message(g, &mut fresh);
         engine.on_gyro(g);
         request(&mut engine, &fresh);
         gap_events.append(&mut fresh);
@@ -228,33 +230,42 @@ pub fn gap_of(e: &wire::GapEvent) -> DetectedGap {
 
 /// The header of a run's product file: the same for the offline and the streamed run.
 pub fn product_meta(launch: &Launch, epoch: &str) -> FileMeta {
+    let splice = if launch.splices() {
+        format!(", gaps spliced by {}", launch.splice.splice.method)
+    } else {
+        String::new()
+    };
     FileMeta {
         epoch: epoch.to_string(),
         time_system: "TAI".into(),
         source: format!(
-            "padstream run, launch `{}`, ekf{}",
+            "padstream run, launch `{}`, ekf{}{splice}",
             launch.name, launch.states
         ),
         extra: Vec::new(),
     }
 }
 
-/// Writes a run's product file from its estimates (the EKF stream until splices land).
+/// Writes a run's product file.
 pub fn write_run_product(
     path: &Path,
     launch: &Launch,
     epoch: &str,
-    estimates: &[Estimate],
+    rows: &[ProductRow],
 ) -> Result<usize, RunError> {
-    let rows: Vec<ProductRow> = estimates
+    write_product(path, rows, &product_meta(launch, epoch))?;
+    Ok(rows.len())
+}
+
+/// The EKF rows of a run that does not splice.
+pub fn ekf_rows(estimates: &[Estimate]) -> Vec<ProductRow> {
+    estimates
         .iter()
         .map(|e| ProductRow {
             estimate: *e,
             source: RowSource::Ekf,
         })
-        .collect();
-    write_product(path, &rows, &product_meta(launch, epoch))?;
-    Ok(rows.len())
+        .collect()
 }
 
 fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
@@ -273,28 +284,62 @@ fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
     }
 }
 
-/// Writes `summary.json` to `out`: the run, its inputs, the product rows, the nodes' counters
-/// (`nodes`, by node name) and, when the source has truth, the metrics over the whole run and
-/// over the starless samples. The offline run and the launcher write the same summary.
+/// The file the product node writes its gap summaries to, beside the product.
+pub const GAPS_FILE: &str = "gaps.json";
+
+/// Writes `summary.json` to `out`: the run, its inputs, the product rows by source, the nodes'
+/// counters (`nodes`, by node name), every gap (`gaps`: cause, start, end, method,
+/// consistency, rows, latencies, and with truth the gap-only metrics of the EKF and of the
+/// product) and, when the source has truth, the metrics over the whole run and over the
+/// starless samples. The offline run and the launcher write the same summary.
 pub fn write_summary(
     out: &Path,
     launch: &Launch,
     data: &SimData,
-    estimates: &[Estimate],
+    ekf: &[Estimate],
+    rows: &[ProductRow],
+    gaps: &[GapSummary],
     nodes: serde_json::Value,
 ) -> Result<PathBuf, RunError> {
     let truth = (!data.truth.is_empty()).then_some(&data.truth);
-    let whole = truth.and_then(|t| metrics(estimates, t, |_| true));
-    let gaps = truth.and_then(|t| metrics(estimates, t, |x| in_gaps(&data.starless, x)));
+    let product: Vec<Estimate> = rows.iter().map(|r| r.estimate).collect();
+    let whole = truth.and_then(|t| metrics(&product, t, |_| true));
+    let starless = truth.and_then(|t| metrics(&product, t, |x| in_gaps(&data.starless, x)));
+    let gap_list: Vec<serde_json::Value> = gaps
+        .iter()
+        .map(|g| {
+            let mut v = serde_json::to_value(g).unwrap_or_default();
+            if let Some(t) = truth {
+                let (a, b) = (
+                    crate::time::MissionTime((g.start_s * 1e9).round() as i64),
+                    crate::time::MissionTime((g.end_s * 1e9).round() as i64),
+                );
+                let inside = |x: crate::time::MissionTime| a < x && x < b;
+                v["metrics"] = json!({
+                    "ekf": metrics_json(&metrics(ekf, t, inside)),
+                    "product": metrics_json(&metrics(&product, t, inside)),
+                });
+            }
+            v
+        })
+        .collect();
+    let count = |f: fn(&RowSource) -> bool| rows.iter().filter(|r| f(&r.source)).count();
     let summary = json!({
         "launch": launch.name,
         "launch_file": launch.file.display().to_string(),
         "filter": format!("ekf{}", launch.states),
+        "splice": launch.splices().then(|| launch.splice.splice.method.to_string()),
         "gyro_samples": data.gyro.len(),
         "star_frames": data.stars.len(),
-        "product_rows": estimates.len(),
+        "product_rows": rows.len(),
+        "rows_by_source": {
+            "ekf": count(|s| *s == RowSource::Ekf),
+            "splice": count(|s| matches!(s, RowSource::Splice(_))),
+            "degraded": count(|s| *s == RowSource::Degraded),
+        },
+        "gaps": gap_list,
         "nodes": nodes,
-        "metrics": {"whole": metrics_json(&whole), "starless": metrics_json(&gaps)},
+        "metrics": {"whole": metrics_json(&whole), "starless": metrics_json(&starless)},
     });
     let path = out.join(SUMMARY_FILE);
     let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
@@ -305,40 +350,112 @@ pub fn write_summary(
     Ok(path)
 }
 
+/// The filter's estimates of a run's telemetry, as the ekf node computes them.
+pub fn run_filter(launch: &Launch, data: &SimData) -> Result<(Vec<Estimate>, Counters), RunError> {
+    let gyro: Vec<wire::GyroSample> = data.gyro.iter().map(gyro_to_wire).collect();
+    let stars: Vec<wire::StarFrame> = data.stars.iter().map(star_to_wire).collect();
+    let tuning = FilterTuning::default();
+    Ok(if launch.states == 6 {
+        filter::<C6>(&gyro, &stars, tuning)?
+    } else {
+        filter::<C15>(&gyro, &stars, tuning)?
+    })
+}
+
+/// What a run's nodes produce: the filter's estimates and counters, the product rows and the
+/// gaps.
+#[derive(Debug, Clone)]
+pub struct RunProducts {
+    /// The filter's estimates.
+    pub estimates: Vec<Estimate>,
+    /// The filter node's counters.
+    pub counters: Counters,
+    /// The product.
+    pub rows: Vec<ProductRow>,
+    /// The gaps (empty for a run that does not splice).
+    pub gaps: Vec<GapSummary>,
+}
+
+/// The product rows and gap summaries of a splicing run, computed in one process by the
+/// nodes' logic in stream order.
+pub fn spliced_rows(launch: &Launch, data: &SimData) -> Result<RunProducts, RunError> {
+    let gyro: Vec<wire::GyroSample> = data.gyro.iter().map(gyro_to_wire).collect();
+    let stars: Vec<wire::StarFrame> = data.stars.iter().map(star_to_wire).collect();
+    let c = &launch.splice;
+    let tuning = FilterTuning::default();
+    let run = if launch.states == 6 {
+        stream_offline::<C6>(&gyro, &stars, tuning, c.gaps, c.splice, c.retention_s)?
+    } else {
+        stream_offline::<C15>(&gyro, &stars, tuning, c.gaps, c.splice, c.retention_s)?
+    };
+    let mut assembler = ProductAssembler::new(c.splice.post_margin_s + c.timeout_s);
+    for e in &run.gap_events {
+        assembler.on_gap_event(e);
+    }
+    for sv in &run.served {
+        let mut segment = SegmentBuilder::default();
+        for chunk in splice_to_chunks(sv.request_id, sv.gap_id, &sv.splice, c.splice.method) {
+            if let Ok(Some(o)) = segment.push(&chunk) {
+                assembler.on_outcome(o);
+            }
+        }
+    }
+    for e in &run.estimates {
+        assembler.on_estimate(*e);
+    }
+    assembler.finish();
+    let mut rows = Vec::with_capacity(run.estimates.len());
+    assembler.drain(&mut rows);
+    Ok(RunProducts {
+        estimates: run.estimates,
+        counters: run.counters,
+        rows,
+        gaps: assembler.summaries(),
+    })
+}
+
 /// Runs `launch` in one process, writing the product and the summary to `out` (default: the
 /// launch file's `out`).
 pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, RunError> {
     let out = out.map_or_else(|| launch.out.clone(), Path::to_path_buf);
     let (data, epoch) = load_source(launch)?;
-    let gyro: Vec<wire::GyroSample> = data.gyro.iter().map(gyro_to_wire).collect();
-    let stars: Vec<wire::StarFrame> = data.stars.iter().map(star_to_wire).collect();
-    let tuning = FilterTuning::default();
-    let (estimates, counters) = if launch.states == 6 {
-        filter::<C6>(&gyro, &stars, tuning)?
+    let RunProducts {
+        estimates,
+        counters,
+        rows,
+        gaps,
+    } = if launch.splices() {
+        spliced_rows(launch, &data)?
     } else {
-        filter::<C15>(&gyro, &stars, tuning)?
+        let (estimates, counters) = run_filter(launch, &data)?;
+        RunProducts {
+            rows: ekf_rows(&estimates),
+            estimates,
+            counters,
+            gaps: Vec::new(),
+        }
     };
     std::fs::create_dir_all(&out).map_err(|source| RunError::Summary {
         path: out.clone(),
         source,
     })?;
     let product = out.join(PRODUCT_FILE);
-    let rows = write_run_product(&product, launch, &epoch, &estimates)?;
+    let written = write_run_product(&product, launch, &epoch, &rows)?;
     let nodes = json!({
         "ekf": {
             "received": counters.received,
             "rejected": counters.rejected,
             "dropped": counters.dropped,
-            "published": rows,
+            "published": estimates.len(),
         }
     });
-    let summary_path = write_summary(&out, launch, &data, &estimates, nodes)?;
+    let summary_path = write_summary(&out, launch, &data, &estimates, &rows, &gaps, nodes)?;
     Ok(RunOutput {
         product,
         summary: summary_path,
-        rows,
+        rows: written,
         filter: Counters {
-            published: rows as u64,
+            published: estimates.len() as u64,
             ..counters
         },
     })

@@ -116,7 +116,7 @@ impl SegmentBuilder {
 }
 
 /// What became of one gap in the product.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GapSummary {
     /// Identifier.
     pub id: u64,
@@ -370,7 +370,7 @@ impl ProductAssembler {
                     id: g.id,
                     cause: cause_name(g.cause).to_string(),
                     start_s: g.start.as_secs_f64(),
-                    end_s: g.end.map_or(f64::NAN, MissionTime::as_secs_f64),
+                    end_s: g.end.unwrap_or(g.start).as_secs_f64(),
                     state: match g.kind {
                         gap_kind::CLOSED => "closed",
                         gap_kind::ABANDONED => "abandoned",

@@ -449,8 +449,10 @@ pub struct SpliceRequest {
     pub end_ns: i64,
     /// [`splice_method`].
     pub method: u8,
+    /// 1 if the gap closed (valid frames resumed), 0 if it was abandoned at the end of the data.
+    pub closed: u8,
     /// Zero.
-    pub _reserved: [u8; 7],
+    pub _reserved: [u8; 6],
 }
 
 /// Why a [`SpliceRequest`] is rejected.
@@ -459,6 +461,9 @@ pub enum SpliceRequestError {
     /// Unknown [`splice_method`].
     #[error("splice method {0} is unknown")]
     UnknownMethod(u8),
+    /// `closed` is neither 0 nor 1.
+    #[error("flag `closed` is not 0 or 1")]
+    BadFlag,
     /// `end_ns <= start_ns`.
     #[error("the interval ends ({end_ns} ns) before it starts ({start_ns} ns)")]
     EndsBeforeStart {
@@ -474,6 +479,9 @@ impl SpliceRequest {
     pub fn validate(&self) -> Result<(), SpliceRequestError> {
         if self.method > splice_method::BATCH6 {
             return Err(SpliceRequestError::UnknownMethod(self.method));
+        }
+        if self.closed > 1 {
+            return Err(SpliceRequestError::BadFlag);
         }
         if self.end_ns <= self.start_ns {
             return Err(SpliceRequestError::EndsBeforeStart {

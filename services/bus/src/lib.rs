@@ -10,6 +10,7 @@
 
 pub mod args;
 pub mod replay;
+pub mod rpc;
 
 pub use replay::{ReplaySettings, Replayed, replay, replay_node};
 
@@ -79,7 +80,7 @@ pub enum BusError {
     },
 }
 
-fn setup<'a>(what: &'static str, name: &'a str) -> impl Fn(String) -> BusError + 'a {
+pub(crate) fn setup<'a>(what: &'static str, name: &'a str) -> impl Fn(String) -> BusError + 'a {
     move |reason| BusError::Setup {
         what,
         name: name.to_string(),
@@ -103,8 +104,8 @@ pub use padstream_messages::topics::remove_run_resources;
 
 /// A process's connection to the bus of one run.
 pub struct Bus {
-    node: Node<ipc::Service>,
-    prefix: RunPrefix,
+    pub(crate) node: Node<ipc::Service>,
+    pub(crate) prefix: RunPrefix,
 }
 
 impl Debug for Bus {
@@ -314,7 +315,7 @@ impl Bus {
     }
 }
 
-fn wait_until(
+pub(crate) fn wait_until(
     count: impl Fn() -> usize,
     wanted: usize,
     timeout: Duration,

@@ -6,17 +6,32 @@ use std::time::{Duration, Instant, SystemTime};
 
 use clap::Parser;
 use padstream::launch::Launch;
-use padstream::pipeline::{PRODUCT_FILE, source_epoch, write_run_product};
+use std::collections::HashMap;
+
+use anyhow::Context;
+use padstream::offline::ProductRow;
+use padstream::pipeline::{GAPS_FILE, PRODUCT_FILE, source_epoch, write_run_product};
+use padstream::product_stream::{ProductAssembler, SegmentBuilder};
+use padstream::time::MissionTime;
 use padstream::wire::estimate_from_wire;
 use padstream_bus::args::NodeArgs;
-use padstream_bus::{Bus, NodeCounters, WaitSet};
+use padstream_bus::{Bus, NodeCounters, Receiver, WaitSet};
 use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
-use padstream_messages::wire;
+use padstream_messages::wire::{self, gap_kind};
 
 #[derive(Parser)]
 struct Cli {
     #[command(flatten)]
     node: NodeArgs,
+}
+
+/// The inputs of a splicing run besides the EKF stream.
+struct SplicePorts {
+    gap: Receiver<wire::GapEvent>,
+    gap_mark: Receiver<wire::Watermark>,
+    gap_end: Receiver<wire::EndOfStream>,
+    chunks: Receiver<wire::SplicedChunk>,
+    chunks_end: Receiver<wire::EndOfStream>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -27,23 +42,118 @@ fn main() -> anyhow::Result<()> {
     let launch = Launch::from_file(&cli.node.launch)?;
     let prefix = RunPrefix::new(&cli.node.prefix)?;
     let bus = Bus::join(&prefix, "product")?;
+    let timeout = cli.node.timeout();
     let rx = bus.receiver::<wire::AttitudeEstimate>(Topic::AttitudeEkf, qos::ATTITUDE_BUFFER)?;
     let end =
         bus.receiver::<wire::EndOfStream>(Topic::End(Stream::AttitudeEkf), qos::EVENT_BUFFER)?;
-    rx.wait_for_publishers(1, cli.node.timeout())?;
-    end.wait_for_publishers(1, cli.node.timeout())?;
+    let sp = if launch.splices() {
+        Some(SplicePorts {
+            gap: bus.receiver(Topic::Gap, qos::EVENT_BUFFER)?,
+            gap_mark: bus.receiver(Topic::Watermark(Stream::Gap), qos::EVENT_BUFFER)?,
+            gap_end: bus.receiver(Topic::End(Stream::Gap), qos::EVENT_BUFFER)?,
+            chunks: bus.receiver(Topic::AttitudeSplice, qos::SPLICE_BUFFER)?,
+            chunks_end: bus.receiver(Topic::End(Stream::Splice), qos::EVENT_BUFFER)?,
+        })
+    } else {
+        None
+    };
+    if let Some(sp) = &sp {
+        sp.chunks.wait_for_publishers(1, timeout)?;
+        sp.chunks_end.wait_for_publishers(1, timeout)?;
+        sp.gap.wait_for_publishers(1, timeout)?;
+        sp.gap_mark.wait_for_publishers(1, timeout)?;
+        sp.gap_end.wait_for_publishers(1, timeout)?;
+    }
+    rx.wait_for_publishers(1, timeout)?;
+    end.wait_for_publishers(1, timeout)?;
+    let c = launch.splice;
+    let mut assembler = ProductAssembler::new(c.splice.post_margin_s + c.timeout_s);
+    if sp.is_none() {
+        assembler.on_release_all();
+    }
     let mut counters = NodeCounters::default();
-    let mut estimates = Vec::new();
+    let mut rows: Vec<ProductRow> = Vec::new();
     let mut last = None;
-    let mut ended = false;
+    let (mut ekf_done, mut gaps_done, mut chunks_done) = (false, sp.is_none(), sp.is_none());
     let mut receipts = Vec::new();
     let mut progress = Progress::default();
+    let mut segments: HashMap<u64, SegmentBuilder> = HashMap::new();
+    // Wall clock of each gap: closed, its rows' replacement span, written.
+    let mut closed_at: HashMap<u64, Instant> = HashMap::new();
+    let mut until: HashMap<u64, i64> = HashMap::new();
+    let mut latency: HashMap<u64, f64> = HashMap::new();
     let ws = WaitSet::new()?;
-    let _attached = [rx.attach(&ws)?, end.attach(&ws)?];
+    let mut attached = vec![rx.attach(&ws)?, end.attach(&ws)?];
+    if let Some(sp) = &sp {
+        attached.extend([
+            sp.gap.attach(&ws)?,
+            sp.gap_end.attach(&ws)?,
+            sp.gap_mark.attach(&ws)?,
+            sp.chunks.attach(&ws)?,
+            sp.chunks_end.attach(&ws)?,
+        ]);
+    }
     loop {
         let mut busy = false;
         rx.clear_wakeups();
         end.clear_wakeups();
+        // End markers first: what was sent before them is queued, and is read below.
+        let ekf_ending = !ekf_done && end.try_receive()?.is_some();
+        if let Some(sp) = &sp {
+            sp.gap.clear_wakeups();
+            sp.chunks.clear_wakeups();
+            sp.gap_end.clear_wakeups();
+            sp.gap_mark.clear_wakeups();
+            sp.chunks_end.clear_wakeups();
+            let gaps_ending = !gaps_done && sp.gap_end.try_receive()?.is_some();
+            let chunks_ending = !chunks_done && sp.chunks_end.try_receive()?.is_some();
+            while let Some(e) = sp.gap.try_receive()? {
+                busy = true;
+                counters.received += 1;
+                match e.validate() {
+                    Ok(()) => {
+                        if e.kind != gap_kind::OPENED {
+                            closed_at.entry(e.gap_id).or_insert_with(Instant::now);
+                        }
+                        assembler.on_gap_event(&e);
+                    }
+                    Err(err) => {
+                        counters.rejected += 1;
+                        tracing::warn!(seq = e.seq, "rejected gap event: {err}");
+                    }
+                }
+            }
+            while let Some(m) = sp.gap_mark.try_receive()? {
+                counters.received += 1;
+                assembler.on_release(MissionTime(m.time_ns));
+            }
+            while let Some(chunk) = sp.chunks.try_receive()? {
+                busy = true;
+                counters.received += 1;
+                let builder = segments.entry(chunk.request_id).or_default();
+                match builder.push(&chunk) {
+                    Ok(Some(outcome)) => {
+                        segments.remove(&chunk.request_id);
+                        until.insert(outcome.gap_id, outcome.until.ns());
+                        assembler.on_outcome(outcome);
+                    }
+                    Ok(None) => {}
+                    Err(err) => {
+                        counters.rejected += 1;
+                        segments.remove(&chunk.request_id);
+                        tracing::warn!(
+                            request = chunk.request_id,
+                            "rejected splice segment: {err}"
+                        );
+                    }
+                }
+            }
+            if gaps_ending {
+                gaps_done = true;
+                assembler.on_release_all();
+            }
+            chunks_done |= chunks_ending;
+        }
         while let Some(m) = rx.try_receive()? {
             busy = true;
             counters.received += 1;
@@ -53,7 +163,7 @@ fn main() -> anyhow::Result<()> {
             match m.validate(last).ok().and_then(|()| estimate_from_wire(&m)) {
                 Some(e) => {
                     last = Some(m.time_ns);
-                    estimates.push(e);
+                    assembler.on_estimate(e);
                 }
                 None => {
                     counters.rejected += 1;
@@ -61,28 +171,47 @@ fn main() -> anyhow::Result<()> {
                 }
             }
         }
-        if let Some(t) = last {
+        ekf_done |= ekf_ending;
+        let finished = ekf_done && gaps_done && chunks_done;
+        if finished {
+            assembler.finish();
+        }
+        assembler.drain(&mut rows);
+        if let Some(t) = rows.last().map(|r| r.estimate.time.ns()) {
             progress.report(t);
+            for (gap, u) in &until {
+                if !latency.contains_key(gap)
+                    && (t.saturating_add(1) >= *u || finished)
+                    && let Some(at) = closed_at.get(gap)
+                {
+                    latency.insert(*gap, at.elapsed().as_secs_f64());
+                }
+            }
         }
-        if ended {
+        if finished {
             break;
-        }
-        if end.try_receive()?.is_some() {
-            // One more pass: estimates sent before the end marker may still be queued.
-            ended = true;
-            continue;
         }
         if !busy {
             // The longest an idle node sleeps without a wake-up (they can be lost harmlessly).
             ws.wait(Duration::from_millis(10))?;
         }
     }
+    drop(attached);
     let out = cli.node.out.clone().unwrap_or_else(|| launch.out.clone());
     std::fs::create_dir_all(&out)?;
     // The epoch label of the source, as the offline run writes it.
     let epoch = source_epoch(&launch)?;
-    counters.published =
-        write_run_product(&out.join(PRODUCT_FILE), &launch, &epoch, &estimates)? as u64;
+    counters.published = write_run_product(&out.join(PRODUCT_FILE), &launch, &epoch, &rows)? as u64;
+    if sp.is_some() {
+        let mut gaps = assembler.summaries();
+        for g in &mut gaps {
+            g.latency_wall_s = latency.get(&g.id).copied();
+            tracing::info!(gap = g.id, cause = %g.cause, spliced = g.spliced_rows, degraded = g.degraded_rows, latency_wall_s = ?g.latency_wall_s, "gap in the product");
+        }
+        let path = out.join(GAPS_FILE);
+        std::fs::write(&path, serde_json::to_string_pretty(&gaps)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
     if let Some(path) = &cli.node.latency_log {
         write_receipts(path, &receipts)?;
     }
@@ -117,7 +246,6 @@ impl Progress {
 
 /// The receive log `time_ns,wall_ns` (see `padstream::latency`).
 fn write_receipts(path: &std::path::Path, receipts: &[(i64, i64)]) -> anyhow::Result<()> {
-    use anyhow::Context;
     use std::io::Write;
     let write = || -> std::io::Result<()> {
         if let Some(dir) = path.parent() {

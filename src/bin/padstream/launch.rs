@@ -43,6 +43,8 @@ fn binary(kind: NodeKind) -> &'static str {
         NodeKind::GyroReplay => "padstream-gyro-replay",
         NodeKind::StarReplay => "padstream-star-replay",
         NodeKind::Ekf => "padstream-ekf",
+        NodeKind::GapDetector => "padstream-gap-detector",
+        NodeKind::Batch => "padstream-batch",
         NodeKind::Product => "padstream-product",
     }
 }
@@ -51,9 +53,23 @@ fn binary(kind: NodeKind) -> &'static str {
 fn start_order(kind: NodeKind) -> u8 {
     match kind {
         NodeKind::Product => 0,
-        NodeKind::Ekf => 1,
-        NodeKind::StarReplay => 2,
-        NodeKind::GyroReplay => 3,
+        NodeKind::Batch => 1,
+        NodeKind::GapDetector => 2,
+        NodeKind::Ekf => 3,
+        NodeKind::StarReplay => 4,
+        NodeKind::GyroReplay => 5,
+    }
+}
+
+/// How many subscribers of a node's output stream its publishers wait for.
+fn consumers(kind: NodeKind, nodes: &[padstream::launch::NodeSpec]) -> usize {
+    let count = |ks: &[NodeKind]| nodes.iter().filter(|n| ks.contains(&n.kind)).count();
+    match kind {
+        NodeKind::GyroReplay | NodeKind::StarReplay => {
+            count(&[NodeKind::Ekf, NodeKind::GapDetector, NodeKind::Batch])
+        }
+        NodeKind::Ekf | NodeKind::GapDetector | NodeKind::Batch => count(&[NodeKind::Product]),
+        NodeKind::Product => 0,
     }
 }
 
@@ -122,6 +138,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .arg(&args.launch)
                 .arg("--prefix")
                 .arg(prefix.as_str())
+                .arg("--consumers")
+                .arg(consumers(node.kind, &nodes).to_string())
                 .args(&node.args)
                 .stdout(Stdio::piped())
                 .kill_on_drop(true);
@@ -272,9 +290,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|o| (o.name.clone(), o.counters.clone().unwrap_or_default()))
             .collect();
         let rows = read_csv::<ProductRow>(&out.join(PRODUCT_FILE))?.records;
-        let estimates: Vec<_> = rows.iter().map(|r| r.estimate).collect();
         let (data, _) = load_source(&launch)?;
-        let summary = write_summary(&out, &launch, &data, &estimates, nodes.into())?;
+        // The EKF's own rows for the gap-only comparison: the ekf node computes exactly these.
+        let (ekf, _) = padstream::pipeline::run_filter(&launch, &data)?;
+        let gaps_path = out.join(padstream::pipeline::GAPS_FILE);
+        let gaps: Vec<padstream::product_stream::GapSummary> = if launch.splices() {
+            let text = std::fs::read_to_string(&gaps_path)
+                .with_context(|| format!("reading {}", gaps_path.display()))?;
+            serde_json::from_str(&text)
+                .with_context(|| format!("parsing {}", gaps_path.display()))?
+        } else {
+            Vec::new()
+        };
+        let summary = write_summary(&out, &launch, &data, &ekf, &rows, &gaps, nodes.into())?;
         tracing::info!(summary = %summary.display(), "run summary written");
         if args.latency {
             report_latency(&latency_dir, &out, &nodes_of(&launch))?;

@@ -1,0 +1,250 @@
+//! `padstream-batch`: the batch/smoother node. Subscribes to the gyro and star streams (with
+//! the star watermarks and both ends) and to the gap detector's events, keeps the last
+//! `[splice] retention` of mission time in `padstream::splice_engine::SpliceEngine`, and
+//! answers each splice request on `<prefix>/splice` once its window's data are in: the chunks
+//! of the spliced segment go back to the requester and, identical, to the product on
+//! `<prefix>/attitude/splice`. It ends after the streams and the gap detector have ended and
+//! every request is answered.
+
+use std::time::Duration;
+
+use clap::Parser;
+use padstream::estimators::{C6, C15, FilterTuning};
+use padstream::launch::Launch;
+use padstream::offline::DetectedGap;
+use padstream::splice_engine::{Served, SpliceEngine};
+use padstream::time::MissionTime;
+use padstream::wire::splice_to_chunks;
+use padstream_bus::args::NodeArgs;
+use padstream_bus::rpc::{Active, SpliceServer};
+use padstream_bus::{Bus, NodeCounters, Receiver, Sender, WaitSet};
+use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
+use padstream_messages::wire;
+
+#[derive(Parser)]
+struct Cli {
+    #[command(flatten)]
+    node: NodeArgs,
+}
+
+struct Ports {
+    gyro: Receiver<wire::GyroSample>,
+    star: Receiver<wire::StarFrame>,
+    star_mark: Receiver<wire::Watermark>,
+    gyro_end: Receiver<wire::EndOfStream>,
+    star_end: Receiver<wire::EndOfStream>,
+    gap: Receiver<wire::GapEvent>,
+    gap_mark: Receiver<wire::Watermark>,
+    gap_end: Receiver<wire::EndOfStream>,
+    out: Sender<wire::SplicedChunk>,
+    out_end: Sender<wire::EndOfStream>,
+    server: SpliceServer,
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let launch = Launch::from_file(&cli.node.launch)?;
+    let prefix = RunPrefix::new(&cli.node.prefix)?;
+    let bus = Bus::join(&prefix, "batch")?;
+    let p = Ports {
+        gyro: bus.receiver(Topic::Gyro, qos::GYRO_BUFFER)?,
+        star: bus.receiver(Topic::Star, qos::STAR_BUFFER)?,
+        star_mark: bus.receiver(Topic::Watermark(Stream::Star), qos::EVENT_BUFFER)?,
+        gyro_end: bus.receiver(Topic::End(Stream::Gyro), qos::EVENT_BUFFER)?,
+        star_end: bus.receiver(Topic::End(Stream::Star), qos::EVENT_BUFFER)?,
+        gap: bus.receiver(Topic::Gap, qos::EVENT_BUFFER)?,
+        gap_mark: bus.receiver(Topic::Watermark(Stream::Gap), qos::EVENT_BUFFER)?,
+        gap_end: bus.receiver(Topic::End(Stream::Gap), qos::EVENT_BUFFER)?,
+        out: bus.sender(Topic::AttitudeSplice, qos::SPLICE_BUFFER)?,
+        out_end: bus.sender(Topic::End(Stream::Splice), qos::EVENT_BUFFER)?,
+        server: bus.splice_server()?,
+    };
+    let timeout = cli.node.timeout();
+    p.out.wait_for_subscribers(cli.node.consumers, timeout)?;
+    p.out_end
+        .wait_for_subscribers(cli.node.consumers, timeout)?;
+    p.gap.wait_for_publishers(1, timeout)?;
+    p.gap_mark.wait_for_publishers(1, timeout)?;
+    p.gap_end.wait_for_publishers(1, timeout)?;
+    p.server.wait_for_clients(1, timeout)?;
+    p.gyro.wait_for_publishers(1, timeout)?;
+    p.star.wait_for_publishers(1, timeout)?;
+    p.star_mark.wait_for_publishers(1, timeout)?;
+    p.gyro_end.wait_for_publishers(1, timeout)?;
+    p.star_end.wait_for_publishers(1, timeout)?;
+    let c = launch.splice;
+    let tuning = FilterTuning::default();
+    let counters = if launch.states == 6 {
+        run(
+            &p,
+            SpliceEngine::<C6>::new(tuning, c.splice, c.retention_s),
+            &launch,
+        )?
+    } else {
+        run(
+            &p,
+            SpliceEngine::<C15>::new(tuning, c.splice, c.retention_s),
+            &launch,
+        )?
+    };
+    println!("{}", counters.json_line("batch"));
+    Ok(())
+}
+
+fn run<const P: usize>(
+    p: &Ports,
+    mut engine: SpliceEngine<P>,
+    launch: &Launch,
+) -> anyhow::Result<NodeCounters> {
+    let method = launch.splice.splice.method;
+    let mut counters = NodeCounters::default();
+    let mut active: Vec<(u64, Active)> = Vec::new();
+    let mut served: Vec<Served> = Vec::new();
+    let mut marks = Vec::new();
+    let (mut gyro_done, mut star_done, mut gaps_done, mut ended) = (false, false, false, false);
+    let mut most_held = (0, 0);
+    let ws = WaitSet::new()?;
+    let _attached = [
+        p.gyro.attach(&ws)?,
+        p.star.attach(&ws)?,
+        p.star_mark.attach(&ws)?,
+        p.gyro_end.attach(&ws)?,
+        p.star_end.attach(&ws)?,
+        p.gap.attach(&ws)?,
+        p.gap_end.attach(&ws)?,
+    ];
+    loop {
+        let mut busy = false;
+        for rx in [&p.gyro_end, &p.star_end, &p.gap_end] {
+            rx.clear_wakeups();
+        }
+        p.gyro.clear_wakeups();
+        p.star.clear_wakeups();
+        p.star_mark.clear_wakeups();
+        p.gap.clear_wakeups();
+        marks.clear();
+        while let Some(m) = p.star_mark.try_receive()? {
+            marks.push(m);
+        }
+        if !star_done && p.star_end.try_receive()?.is_some() {
+            star_done = true;
+        }
+        while let Some(m) = p.star.try_receive()? {
+            busy = true;
+            engine.on_star(&m);
+        }
+        for m in &marks {
+            engine.on_star_watermark(m);
+        }
+        if star_done {
+            engine.on_star_end();
+        }
+        for _ in 0..1024 {
+            let Some(m) = p.gyro.try_receive()? else {
+                break;
+            };
+            busy = true;
+            engine.on_gyro(&m);
+        }
+        if !gyro_done && p.gyro_end.try_receive()?.is_some() {
+            // Samples published before the end marker may still be queued: take them first.
+            while let Some(m) = p.gyro.try_receive()? {
+                engine.on_gyro(&m);
+            }
+            gyro_done = true;
+            busy = true;
+        }
+        if gyro_done && star_done && !ended {
+            engine.on_end();
+            ended = true;
+        }
+        // Gap events are not needed (requests carry the gap); they are read so the queue
+        // never fills.
+        while p.gap.try_receive()?.is_some() {}
+        while p.gap_mark.try_receive()?.is_some() {}
+        if !gaps_done && p.gap_end.try_receive()?.is_some() {
+            gaps_done = true;
+        }
+        p.server.connect()?;
+        while let Some(request) = p.server.receive()? {
+            busy = true;
+            counters.received += 1;
+            let r = *request.payload();
+            match r.validate() {
+                Ok(()) => {
+                    engine.request(
+                        r.request_id,
+                        r.gap_id,
+                        DetectedGap {
+                            start: MissionTime(r.start_ns),
+                            end: MissionTime(r.end_ns),
+                            closed: r.closed == 1,
+                        },
+                    );
+                    active.push((r.request_id, request));
+                }
+                Err(e) => {
+                    counters.rejected += 1;
+                    tracing::warn!(request = r.request_id, "rejected splice request: {e}");
+                }
+            }
+        }
+        served.clear();
+        engine.poll(&mut served)?;
+        let held = engine.held();
+        most_held = (most_held.0.max(held.0), most_held.1.max(held.1));
+        for s in &served {
+            busy = true;
+            let chunks = splice_to_chunks(s.request_id, s.gap_id, &s.splice, method);
+            let who = active.iter().position(|(id, _)| *id == s.request_id);
+            let requester = who.map(|k| active.remove(k).1);
+            tracing::info!(
+                gap = s.gap_id,
+                chunks = chunks.len(),
+                consistent = s.splice.report.consistent,
+                failure = s.splice.report.failure.as_deref().unwrap_or(""),
+                "splice served"
+            );
+            for c in chunks {
+                match p.out.send(c) {
+                    Ok(_) => counters.published += 1,
+                    Err(e) => {
+                        counters.dropped += 1;
+                        tracing::error!("{e}");
+                    }
+                }
+                if let Some(a) = &requester
+                    && let Err(e) = p.server.respond(a, c)
+                {
+                    tracing::warn!(gap = s.gap_id, "answer to the requester lost: {e}");
+                }
+            }
+        }
+        if ended && gaps_done && engine.pending() == 0 {
+            break;
+        }
+        if !busy {
+            ws.wait(Duration::from_millis(10))?;
+        }
+    }
+    p.out_end.send(wire::EndOfStream {
+        messages: counters.published,
+        last_seq: counters.published.wrapping_sub(1),
+        last_time_ns: 0,
+    })?;
+    let (c, rejections) = engine.counters();
+    for r in rejections {
+        tracing::warn!(stream = r.stream, seq = r.seq, reason = %r.reason, "rejected");
+    }
+    tracing::info!(
+        events = most_held.0,
+        estimates = most_held.1,
+        "most data held in the buffers"
+    );
+    counters.received += c.received;
+    counters.rejected += c.rejected;
+    Ok(counters)
+}

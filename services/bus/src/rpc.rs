@@ -1,0 +1,182 @@
+//! Splice requests over iceoryx2 request-response: the gap detector is the client, the batch
+//! node the server, and a request's answer is a stream of [`SplicedChunk`]s.
+//!
+//! Neither side may lose a chunk: responses do not overflow (`safe_overflow = false`) and the
+//! server blocks on a full client for at most [`qos::BACKPRESSURE_TIMEOUT`].
+
+use std::time::Duration;
+
+use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::pending_response::PendingResponse;
+use iceoryx2::port::client::Client;
+use iceoryx2::port::server::Server;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::PortFactory as _;
+use iceoryx2::service::port_factory::request_response::PortFactory;
+use padstream_messages::topics::{Topic, qos};
+use padstream_messages::wire::{SpliceRequest, SplicedChunk};
+
+use crate::{Bus, BusError, setup, wait_until};
+
+type Factory = PortFactory<ipc::Service, SpliceRequest, (), SplicedChunk, ()>;
+
+/// A request in flight, as the client follows it.
+pub type Pending = PendingResponse<ipc::Service, SpliceRequest, (), SplicedChunk, ()>;
+/// A request being answered, as the server holds it.
+pub type Active = ActiveRequest<ipc::Service, SpliceRequest, (), SplicedChunk, ()>;
+
+/// The gap detector's side.
+pub struct SpliceClient {
+    service: Factory,
+    client: Client<ipc::Service, SpliceRequest, (), SplicedChunk, ()>,
+    name: String,
+}
+
+/// The batch node's side.
+pub struct SpliceServer {
+    service: Factory,
+    server: Server<ipc::Service, SpliceRequest, (), SplicedChunk, ()>,
+    name: String,
+}
+
+impl Bus {
+    fn splice_service(&self) -> Result<(Factory, String), BusError> {
+        let name = self.prefix.service(Topic::Splice);
+        let service_name = ServiceName::new(&name).map_err(|e| BusError::Name {
+            name: name.clone(),
+            reason: format!("{e:?}"),
+        })?;
+        let service = self
+            .node
+            .service_builder(&service_name)
+            .request_response::<SpliceRequest, SplicedChunk>()
+            .enable_safe_overflow_for_requests(false)
+            .enable_safe_overflow_for_responses(false)
+            .enable_fire_and_forget_requests(false)
+            .max_active_requests_per_client(qos::MAX_ACTIVE_SPLICE_REQUESTS)
+            .max_response_buffer_size(qos::SPLICE_RESPONSE_BUFFER)
+            .max_servers(1)
+            .max_clients(2)
+            .open_or_create()
+            .map_err(|e| setup("service", &name)(format!("{e:?}")))?;
+        Ok((service, name))
+    }
+
+    /// The client of `<prefix>/splice`.
+    pub fn splice_client(&self) -> Result<SpliceClient, BusError> {
+        let (service, name) = self.splice_service()?;
+        let client = service
+            .client_builder()
+            .create()
+            .map_err(|e| setup("client", &name)(format!("{e:?}")))?;
+        Ok(SpliceClient {
+            service,
+            client,
+            name,
+        })
+    }
+
+    /// The server of `<prefix>/splice`.
+    pub fn splice_server(&self) -> Result<SpliceServer, BusError> {
+        let (service, name) = self.splice_service()?;
+        let server = service
+            .server_builder()
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(|info: &BackpressureInfo| {
+                if info.elapsed_time > qos::BACKPRESSURE_TIMEOUT {
+                    BackpressureAction::DiscardDataAndFail
+                } else {
+                    BackpressureAction::Retry
+                }
+            })
+            .create()
+            .map_err(|e| setup("server", &name)(format!("{e:?}")))?;
+        Ok(SpliceServer {
+            service,
+            server,
+            name,
+        })
+    }
+}
+
+impl SpliceClient {
+    /// Waits until the server exists and connects to it.
+    pub fn wait_for_server(&self, timeout: Duration) -> Result<(), BusError> {
+        wait_until(
+            || self.service.dynamic_config().number_of_servers(),
+            1,
+            timeout,
+            &self.name,
+            "servers",
+        )?;
+        self.client
+            .update_connections()
+            .map_err(|e| BusError::Send {
+                service: self.name.clone(),
+                reason: format!("{e:?}"),
+            })
+    }
+
+    /// Sends a request; its answer arrives on the returned handle.
+    pub fn send(&self, request: SpliceRequest) -> Result<Pending, BusError> {
+        self.client.send_copy(request).map_err(|e| BusError::Send {
+            service: self.name.clone(),
+            reason: format!("{e:?}"),
+        })
+    }
+
+    /// The next chunk of `pending`, if one is queued.
+    pub fn receive(&self, pending: &Pending) -> Result<Option<SplicedChunk>, BusError> {
+        match pending.receive() {
+            Ok(Some(r)) => Ok(Some(*r.payload())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(BusError::Receive {
+                service: self.name.clone(),
+                reason: format!("{e:?}"),
+            }),
+        }
+    }
+}
+
+impl SpliceServer {
+    /// Waits until `n` clients exist.
+    pub fn wait_for_clients(&self, n: usize, timeout: Duration) -> Result<(), BusError> {
+        wait_until(
+            || self.service.dynamic_config().number_of_clients(),
+            n,
+            timeout,
+            &self.name,
+            "clients",
+        )?;
+        self.connect()
+    }
+
+    /// Connects to clients that appeared since the last call.
+    pub fn connect(&self) -> Result<(), BusError> {
+        self.server
+            .update_connections()
+            .map_err(|e| BusError::Receive {
+                service: self.name.clone(),
+                reason: format!("{e:?}"),
+            })
+    }
+
+    /// The next request, if one is queued.
+    pub fn receive(&self) -> Result<Option<Active>, BusError> {
+        self.server.receive().map_err(|e| BusError::Receive {
+            service: self.name.clone(),
+            reason: format!("{e:?}"),
+        })
+    }
+
+    /// Sends one chunk of an answer (blocking on a full client, at most the backpressure
+    /// timeout).
+    pub fn respond(&self, active: &Active, chunk: SplicedChunk) -> Result<(), BusError> {
+        active.send_copy(chunk).map_err(|e| BusError::Send {
+            service: self.name.clone(),
+            reason: format!("{e:?}"),
+        })
+    }
+}

@@ -1,0 +1,265 @@
+//! `padstream-gap-detector`: watches the star stream against the gyro stream's mission time
+//! (`padstream::gap_detector`), publishes gap events on `<prefix>/gap` and its watermark on
+//! `<prefix>/gap/watermark` (rows up to it cannot be in a gap not yet announced), and for
+//! every closed or abandoned gap sends a splice request to the batch node over
+//! `<prefix>/splice`, following each answer to its last chunk. A request not answered by the
+//! time the gyro stream is `post margin + timeout` past the gap's end (mission time) is
+//! reported and counted as dropped; after the streams end, the detector waits at most the peer
+//! timeout (wall clock) for the last answers.
+
+use std::time::{Duration, Instant};
+
+use clap::Parser;
+use padstream::gap_detector::GapDetector;
+use padstream::launch::Launch;
+use padstream::wire::method_code;
+use padstream_bus::args::NodeArgs;
+use padstream_bus::rpc::{Pending, SpliceClient};
+use padstream_bus::{Bus, NodeCounters, Receiver, Sender, WaitSet};
+use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
+use padstream_messages::wire::{self, gap_kind};
+
+#[derive(Parser)]
+struct Cli {
+    #[command(flatten)]
+    node: NodeArgs,
+}
+
+struct Ports {
+    gyro: Receiver<wire::GyroSample>,
+    star: Receiver<wire::StarFrame>,
+    star_mark: Receiver<wire::Watermark>,
+    gyro_end: Receiver<wire::EndOfStream>,
+    star_end: Receiver<wire::EndOfStream>,
+    gap: Sender<wire::GapEvent>,
+    gap_mark: Sender<wire::Watermark>,
+    gap_end: Sender<wire::EndOfStream>,
+    splice: SpliceClient,
+}
+
+/// A request being followed.
+struct Request {
+    gap_id: u64,
+    pending: Pending,
+    deadline_ns: i64,
+    chunks: u32,
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let launch = Launch::from_file(&cli.node.launch)?;
+    let prefix = RunPrefix::new(&cli.node.prefix)?;
+    let bus = Bus::join(&prefix, "gap-detector")?;
+    let p = Ports {
+        gyro: bus.receiver(Topic::Gyro, qos::GYRO_BUFFER)?,
+        star: bus.receiver(Topic::Star, qos::STAR_BUFFER)?,
+        star_mark: bus.receiver(Topic::Watermark(Stream::Star), qos::EVENT_BUFFER)?,
+        gyro_end: bus.receiver(Topic::End(Stream::Gyro), qos::EVENT_BUFFER)?,
+        star_end: bus.receiver(Topic::End(Stream::Star), qos::EVENT_BUFFER)?,
+        gap: bus.sender(Topic::Gap, qos::EVENT_BUFFER)?,
+        gap_mark: bus.sender(Topic::Watermark(Stream::Gap), qos::EVENT_BUFFER)?,
+        gap_end: bus.sender(Topic::End(Stream::Gap), qos::EVENT_BUFFER)?,
+        splice: bus.splice_client()?,
+    };
+    let timeout = cli.node.timeout();
+    p.gyro.wait_for_publishers(1, timeout)?;
+    p.star.wait_for_publishers(1, timeout)?;
+    p.star_mark.wait_for_publishers(1, timeout)?;
+    p.gyro_end.wait_for_publishers(1, timeout)?;
+    p.star_end.wait_for_publishers(1, timeout)?;
+    p.gap_mark
+        .wait_for_subscribers(cli.node.consumers, timeout)?;
+    p.gap.wait_for_subscribers(cli.node.consumers, timeout)?;
+    p.gap_end
+        .wait_for_subscribers(cli.node.consumers, timeout)?;
+    p.splice.wait_for_server(timeout)?;
+    let counters = run(&p, &launch, timeout)?;
+    println!("{}", counters.json_line("gap-detector"));
+    Ok(())
+}
+
+fn run(p: &Ports, launch: &Launch, peer_timeout: Duration) -> anyhow::Result<NodeCounters> {
+    let config = launch.splice;
+    let method = method_code(config.splice.method).unwrap_or(wire::splice_method::RTS15);
+    let patience_ns = ((config.splice.post_margin_s + config.timeout_s) * 1e9) as i64;
+    let mut detector = GapDetector::new(config.gaps);
+    let mut counters = NodeCounters::default();
+    let mut events = Vec::new();
+    let mut requests: Vec<Request> = Vec::new();
+    let mut released = None;
+    let mut marks = Vec::new();
+    let (mut gyro_done, mut star_done, mut ended) = (false, false, false);
+    let mut ended_at = None;
+    let ws = WaitSet::new()?;
+    let _attached = [
+        p.gyro.attach(&ws)?,
+        p.star.attach(&ws)?,
+        p.star_mark.attach(&ws)?,
+        p.gyro_end.attach(&ws)?,
+        p.star_end.attach(&ws)?,
+    ];
+    let reject = |counters: &mut NodeCounters, what: &str, seq: u64, reason: String| {
+        counters.rejected += 1;
+        tracing::warn!(stream = what, seq, %reason, "rejected");
+    };
+    loop {
+        let mut busy = false;
+        for rx in [&p.gyro_end, &p.star_end] {
+            rx.clear_wakeups();
+        }
+        p.gyro.clear_wakeups();
+        p.star.clear_wakeups();
+        p.star_mark.clear_wakeups();
+        // As in the filter node: watermarks, then the frames they vouch for, then apply them.
+        marks.clear();
+        while let Some(m) = p.star_mark.try_receive()? {
+            marks.push(m);
+        }
+        if !star_done && p.star_end.try_receive()?.is_some() {
+            star_done = true;
+        }
+        while let Some(m) = p.star.try_receive()? {
+            busy = true;
+            counters.received += 1;
+            if let Err(r) = detector.on_star_message(&m, &mut events) {
+                reject(&mut counters, "star", m.seq, r);
+            }
+        }
+        for m in &marks {
+            counters.received += 1;
+            detector.on_watermark(m.time_ns, &mut events);
+        }
+        if !gyro_done && p.gyro_end.try_receive()?.is_some() {
+            gyro_done = true;
+        }
+        while let Some(m) = p.gyro.try_receive()? {
+            busy = true;
+            counters.received += 1;
+            if let Err(r) = detector.on_gyro_message(&m, &mut events) {
+                reject(&mut counters, "gyro", m.seq, r);
+            }
+        }
+        if gyro_done && star_done && !ended {
+            detector.on_end(detector.last_gyro_ns().unwrap_or(0), &mut events);
+            ended = true;
+            ended_at = Some(Instant::now());
+        }
+        for e in events.drain(..) {
+            busy = true;
+            send(&p.gap, e, &mut counters);
+            if e.kind == gap_kind::CLOSED || e.kind == gap_kind::ABANDONED {
+                tracing::info!(
+                    gap = e.gap_id,
+                    start_ns = e.start_ns,
+                    end_ns = e.end_ns,
+                    kind = e.kind,
+                    "gap; requesting a splice"
+                );
+                let request = wire::SpliceRequest {
+                    request_id: e.gap_id,
+                    gap_id: e.gap_id,
+                    start_ns: e.start_ns,
+                    end_ns: e.end_ns,
+                    method,
+                    closed: u8::from(e.kind == gap_kind::CLOSED),
+                    _reserved: [0; 6],
+                };
+                match p.splice.send(request) {
+                    Ok(pending) => requests.push(Request {
+                        gap_id: e.gap_id,
+                        pending,
+                        deadline_ns: e.end_ns.saturating_add(patience_ns),
+                        chunks: 0,
+                    }),
+                    Err(err) => {
+                        counters.dropped += 1;
+                        tracing::error!(gap = e.gap_id, "splice request not sent: {err}");
+                    }
+                }
+            }
+        }
+        if detector.release_ns() != released
+            && let Some(t) = detector.release_ns()
+        {
+            released = Some(t);
+            send(
+                &p.gap_mark,
+                wire::Watermark {
+                    time_ns: t,
+                    seq: counters.published,
+                },
+                &mut counters,
+            );
+        }
+        // Follow the answers; a request past its mission-time deadline is given up.
+        let now_ns = detector.last_gyro_ns().unwrap_or(i64::MIN);
+        let mut k = 0;
+        while k < requests.len() {
+            let r = &mut requests[k];
+            let mut done = false;
+            while let Some(c) = p.splice.receive(&r.pending)? {
+                busy = true;
+                r.chunks += 1;
+                if let Err(e) = c.validate() {
+                    counters.rejected += 1;
+                    tracing::warn!(gap = r.gap_id, "rejected splice chunk: {e}");
+                }
+                if c.last == 1 {
+                    tracing::info!(
+                        gap = r.gap_id,
+                        chunks = r.chunks,
+                        consistent = c.consistent,
+                        failure = c.failure,
+                        "splice answered"
+                    );
+                    done = true;
+                }
+            }
+            let late = !ended && now_ns > r.deadline_ns;
+            let stale = ended_at.is_some_and(|t| t.elapsed() > peer_timeout);
+            if !done && (late || stale) {
+                counters.dropped += 1;
+                tracing::error!(
+                    gap = r.gap_id,
+                    "the batch node did not answer the splice request in time"
+                );
+                done = true;
+            }
+            if done {
+                requests.remove(k);
+            } else {
+                k += 1;
+            }
+        }
+        if ended && requests.is_empty() {
+            break;
+        }
+        if !busy {
+            ws.wait(Duration::from_millis(10))?;
+        }
+    }
+    let last = detector.gaps.len() as u64;
+    p.gap_end.send(wire::EndOfStream {
+        messages: counters.published,
+        last_seq: last.wrapping_sub(1),
+        last_time_ns: detector.last_gyro_ns().unwrap_or(0),
+    })?;
+    Ok(counters)
+}
+
+fn send<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy>(
+    tx: &Sender<T>,
+    m: T,
+    counters: &mut NodeCounters,
+) {
+    match tx.send(m) {
+        Ok(_) => counters.published += 1,
+        Err(e) => {
+            counters.dropped += 1;
+            tracing::error!("{e}");
+        }
+    }
+}
