@@ -6,9 +6,12 @@
 //! A request for a gap is served once the data reach the end of its window (gap end + post
 //! margin) or the streams end: the window's smoother starts from the EKF state at the window's
 //! start (the nearest checkpoint run forward), so the result equals the offline splice over
-//! the whole history ([`crate::offline::splice_gap`]) bit for bit — as long as the window is
-//! still in the buffer. A window that starts before the buffer's oldest event fails ("longer
-//! than the batch buffer") and its rows are degraded.
+//! the whole history ([`crate::offline::splice_gap`]) bit for bit. A window longer than the
+//! retention minus [`RETENTION_SLACK_S`] fails ("longer than the batch buffer") and its rows
+//! are degraded; so does, as a safety net, one whose start is no longer buffered. Memory: the
+//! buffers hold `retention × (events + estimates per second)`; at 10 Hz with 1 Hz stars about
+//! 21 events and 10 estimates per second (measured on the default run: 121 000 events and
+//! 58 000 estimates for 5800 s).
 
 use std::collections::VecDeque;
 
@@ -23,6 +26,11 @@ use crate::offline::{
 };
 use crate::streaming::{Counters, FilterNode, Rejection};
 use crate::time::MissionTime;
+
+/// How far the node's data may run ahead of a request (bus queues and the detector's lag, in
+/// mission time), s: a window longer than the retention minus this fails whether or not its
+/// data happen to still be buffered, so the decision does not depend on when the request came.
+pub const RETENTION_SLACK_S: f64 = 600.0;
 
 /// Events between checkpoints of the method's EKF (about 200 s of 10 Hz data): the most a
 /// window start costs to recompute.
@@ -177,6 +185,10 @@ impl<const P: usize> SpliceEngine<P> {
         self.pending.push((request_id, gap_id, gap));
     }
 
+    fn retention_s(&self) -> f64 {
+        self.retention_ns as f64 * 1e-9
+    }
+
     /// Requests not yet served.
     pub fn pending(&self) -> usize {
         self.pending.len()
@@ -239,9 +251,10 @@ impl<const P: usize> SpliceEngine<P> {
     }
 
     fn serve(&self, gap: DetectedGap) -> GapSplice {
-        let (from, _) = splice_window(&gap, &self.settings);
+        let (from, to) = splice_window(&gap, &self.settings);
         let oldest = self.events.first().and_then(epoch_time);
-        if self.trimmed && oldest.is_none_or(|t| t > from) {
+        let too_long = (to.ns() - from.ns()) as f64 * 1e-9 > self.retention_s() - RETENTION_SLACK_S;
+        if too_long || (self.trimmed && oldest.is_none_or(|t| t > from)) {
             let mut report = GapReport::unserved(gap, (from, gap.end));
             report.failure = Some(format!(
                 "the window starts at {} ns, before the batch buffer's oldest data ({} ns): \

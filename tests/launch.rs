@@ -59,8 +59,10 @@ fn every_launch_file_runs_offline() {
 
 #[test]
 fn offline_pipeline_equals_the_estimator_on_the_same_data() {
-    // The default launch file simulates starless_800.toml; simulate it by hand, estimate with
-    // ekf15, and compare the product records (the headers name different commands).
+    // The default launch file simulates starless_800.toml and splices rts15 over its gap;
+    // simulate it by hand, estimate with ekf15 spliced by rts15 over the whole history, and
+    // compare the product records (the headers name different commands): the bounded,
+    // streamed splice equals the offline one.
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
     ok(padstream(&[
@@ -85,6 +87,8 @@ fn offline_pipeline_equals_the_estimator_on_the_same_data() {
         data.to_str().unwrap(),
         "--method",
         "ekf15",
+        "--splice",
+        "rts15",
         "--out",
         est.to_str().unwrap(),
     ]));

@@ -89,6 +89,7 @@ fn run(p: &Ports, launch: &Launch, peer_timeout: Duration) -> anyhow::Result<Nod
     let mut counters = NodeCounters::default();
     let mut events = Vec::new();
     let mut requests: Vec<Request> = Vec::new();
+    let mut queued = std::collections::VecDeque::new();
     let mut released = None;
     let mut marks = Vec::new();
     let (mut gyro_done, mut star_done, mut ended) = (false, false, false);
@@ -167,17 +168,23 @@ fn run(p: &Ports, launch: &Launch, peer_timeout: Duration) -> anyhow::Result<Nod
                     closed: u8::from(e.kind == gap_kind::CLOSED),
                     _reserved: [0; 6],
                 };
-                match p.splice.send(request) {
-                    Ok(pending) => requests.push(Request {
-                        gap_id: e.gap_id,
-                        pending,
-                        deadline_ns: e.end_ns.saturating_add(patience_ns),
-                        chunks: 0,
-                    }),
-                    Err(err) => {
-                        counters.dropped += 1;
-                        tracing::error!(gap = e.gap_id, "splice request not sent: {err}");
-                    }
+                queued.push_back((request, e.end_ns.saturating_add(patience_ns)));
+            }
+        }
+        // At most MAX_ACTIVE_SPLICE_REQUESTS in flight; the rest wait here, in order.
+        while requests.len() < qos::MAX_ACTIVE_SPLICE_REQUESTS
+            && let Some((request, deadline_ns)) = queued.pop_front()
+        {
+            match p.splice.send(request) {
+                Ok(pending) => requests.push(Request {
+                    gap_id: request.gap_id,
+                    pending,
+                    deadline_ns,
+                    chunks: 0,
+                }),
+                Err(err) => {
+                    counters.dropped += 1;
+                    tracing::error!(gap = request.gap_id, "splice request not sent: {err}");
                 }
             }
         }
@@ -234,7 +241,7 @@ fn run(p: &Ports, launch: &Launch, peer_timeout: Duration) -> anyhow::Result<Nod
                 k += 1;
             }
         }
-        if ended && requests.is_empty() {
+        if ended && requests.is_empty() && queued.is_empty() {
             break;
         }
         if !busy {
