@@ -379,11 +379,21 @@ pub struct RunProducts {
 /// The product rows and gap summaries of a splicing run, computed in one process by the
 /// nodes' logic in stream order.
 pub fn spliced_rows(launch: &Launch, data: &SimData) -> Result<RunProducts, RunError> {
+    product_rows(data, launch.states, &launch.splice)
+}
+
+/// What the splicing pipeline (filter of `states` states, gap detector, batch node, product)
+/// makes of `data`, computed in one process by the nodes' logic in stream order; the streamed
+/// pipeline writes the same, byte for byte.
+pub fn product_rows(
+    data: &SimData,
+    states: u8,
+    c: &crate::launch::SpliceConfig,
+) -> Result<RunProducts, RunError> {
     let gyro: Vec<wire::GyroSample> = data.gyro.iter().map(gyro_to_wire).collect();
     let stars: Vec<wire::StarFrame> = data.stars.iter().map(star_to_wire).collect();
-    let c = &launch.splice;
     let tuning = FilterTuning::default();
-    let run = if launch.states == 6 {
+    let run = if states == 6 {
         stream_offline::<C6>(&gyro, &stars, tuning, c.gaps, c.splice, c.retention_s)?
     } else {
         stream_offline::<C15>(&gyro, &stars, tuning, c.gaps, c.splice, c.retention_s)?

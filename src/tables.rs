@@ -30,6 +30,14 @@ pub enum TablesError {
         /// The failure.
         source: EstimateError,
     },
+    /// The pipeline's product could not be computed.
+    #[error("{scenario}: pipeline: {reason}")]
+    Pipeline {
+        /// The scenario.
+        scenario: String,
+        /// The failure.
+        reason: String,
+    },
 }
 
 /// Table 6.2 (nominal), dissertation values: roll, pitch, yaw, pointing (arcsec).
@@ -102,6 +110,9 @@ struct Outcome {
     /// Whole-span and gap-only metrics of the splices IN_EKF6 (batch6), IN_EKF15 (batch15) and
     /// IN_RTS15 (EKF15 + RTS15).
     spliced: [(Metrics, Option<Metrics>); 3],
+    /// Whole-span and gap-only metrics of the pipeline's product (what `padstream launch`
+    /// writes: EKF15, the RTS15 splice where consistent, bounded batch buffer).
+    streamed: (Metrics, Option<Metrics>),
     /// Final EKF15 calibration and BATCH15 calibration, `[k(3), m(6)]`.
     calibration: [[f64; 9]; 2],
     /// The filter target M* of the scenario.
@@ -153,6 +164,13 @@ fn run_scenario(dir: &Path, name: &str, seed: Option<u64>) -> Result<Outcome, Ta
         let e: Vec<Estimate> = p.rows.iter().map(|r| r.estimate).collect();
         spliced.push((whole(&e), has_gaps.then(|| gap_only(&e))));
     }
+    let product = crate::pipeline::product_rows(&d, 15, &crate::launch::SpliceConfig::default())
+        .map_err(|e| TablesError::Pipeline {
+            scenario: name.to_string(),
+            reason: e.to_string(),
+        })?;
+    let e: Vec<Estimate> = product.rows.iter().map(|r| r.estimate).collect();
+    let streamed = (whole(&e), has_gaps.then(|| gap_only(&e)));
     let target = s
         .gyro
         .errors
@@ -173,6 +191,7 @@ fn run_scenario(dir: &Path, name: &str, seed: Option<u64>) -> Result<Outcome, Ta
         plain,
         plain_gap,
         spliced: [spliced[0], spliced[1], spliced[2]],
+        streamed,
         calibration: [last(1), last(3)],
         target,
     })
@@ -266,7 +285,8 @@ pub fn dissertation_tables(
         "All values in arcseconds (Table 6.12: ppm). Each row pairs the dissertation's value \
          (diss.) with padstream's on the same set-up. IN_EKF6/IN_EKF15: EKF with the batch \
          6/15 splice inside the starless intervals (the dissertation's rows); RTS15: our smoother over the \
-         whole span; IN_RTS15: EKF15 with the RTS15 smoother splice. Splices replace regardless of the |R| ≤ 3 check here."
+         whole span; IN_RTS15: EKF15 with the RTS15 smoother splice. Splices replace regardless of the |R| ≤ 3 check here. \
+         STREAMED: the product of the bus pipeline (`padstream launch`: EKF15, the gap detector, the batch node's RTS15 splice where it passes the check, bounded buffers; equal byte for byte to `padstream run --offline`)."
     );
     let labels = ["EKF6", "EKF15", "BATCH6", "BATCH15", "RTS15"];
     for (name, title, reference) in [
@@ -305,6 +325,7 @@ pub fn dissertation_tables(
         for (l, (m, _)) in ["IN_EKF6", "IN_EKF15", "IN_RTS15"].iter().zip(&o.spliced) {
             rows.push((l, ours(m)));
         }
+        rows.push(("STREAMED", ours(&o.streamed.0)));
         four_column_table(
             &mut out,
             &format!(
@@ -320,6 +341,8 @@ pub fn dissertation_tables(
             for (l, (_, m)) in ["IN_EKF6", "IN_EKF15", "IN_RTS15"].iter().zip(&o.spliced) {
                 rows.push((l, m.as_ref().map(ours).unwrap_or([f64::NAN; 4])));
             }
+            let streamed = o.streamed.1.as_ref().map(ours).unwrap_or([f64::NAN; 4]);
+            rows.push(("STREAMED", streamed));
             four_column_table(
                 &mut out,
                 "### Table 6.9, padstream's rows over the starless samples only",
@@ -366,6 +389,11 @@ pub fn dissertation_tables(
             out,
             "| IN_RTS15 |{}",
             cells(&row(&|o: &Outcome| o.spliced[2].0.pointing_arcsec()))
+        );
+        let _ = writeln!(
+            out,
+            "| STREAMED |{}",
+            cells(&row(&|o: &Outcome| o.streamed.0.pointing_arcsec()))
         );
     }
     if let (Some(a), Some(b)) = (find("rtw_starless_0000"), find("rtw_starless_2000")) {

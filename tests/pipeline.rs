@@ -149,12 +149,12 @@ fn ctrl_c_stops_the_run_and_cleans_up() {
     let mut started = false;
     for _ in 0..100 {
         std::thread::sleep(Duration::from_millis(100));
-        if running() == 4 {
+        if running() == 6 {
             started = true;
             break;
         }
     }
-    assert!(started, "the run's four nodes did not start");
+    assert!(started, "the run's six nodes did not start");
     // Let them connect and start streaming.
     std::thread::sleep(Duration::from_secs(2));
     let status = Command::new("kill")
