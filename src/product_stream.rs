@@ -144,7 +144,9 @@ pub struct GapSummary {
     pub degraded_rows: usize,
     /// The product's mission time when the splice arrived, minus the gap's end, s (streamed).
     pub latency_mission_s: Option<f64>,
-    /// Wall time from the gap's close to its rows written, s (streamed).
+    /// Wall time from the EKF rows reaching the gap's end (the pipeline's mission time passing
+    /// the close) to the gap's rows released for writing, s (streamed): it includes waiting for
+    /// the post margin's data.
     pub latency_wall_s: Option<f64>,
 }
 

@@ -78,7 +78,9 @@ fn main() -> anyhow::Result<()> {
     let mut receipts = Vec::new();
     let mut progress = Progress::default();
     let mut segments: HashMap<u64, SegmentBuilder> = HashMap::new();
-    // Wall clock of each gap: closed, its rows' replacement span, written.
+    // Wall clock of each gap: when the EKF rows reached its end (the pipeline's mission time
+    // passed the close), its rows' replacement span, when they were released for writing.
+    let mut gap_end: HashMap<u64, i64> = HashMap::new();
     let mut closed_at: HashMap<u64, Instant> = HashMap::new();
     let mut until: HashMap<u64, i64> = HashMap::new();
     let mut latency: HashMap<u64, f64> = HashMap::new();
@@ -113,7 +115,7 @@ fn main() -> anyhow::Result<()> {
                 match e.validate() {
                     Ok(()) => {
                         if e.kind != gap_kind::OPENED {
-                            closed_at.entry(e.gap_id).or_insert_with(Instant::now);
+                            gap_end.insert(e.gap_id, e.end_ns);
                         }
                         assembler.on_gap_event(&e);
                     }
@@ -172,6 +174,13 @@ fn main() -> anyhow::Result<()> {
             }
         }
         ekf_done |= ekf_ending;
+        if let Some(t) = last {
+            for (gap, end) in &gap_end {
+                if t >= *end {
+                    closed_at.entry(*gap).or_insert_with(Instant::now);
+                }
+            }
+        }
         let finished = ekf_done && gaps_done && chunks_done;
         if finished {
             assembler.finish();
