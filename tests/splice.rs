@@ -284,3 +284,47 @@ fn decisions_do_not_depend_on_the_speed() {
         );
     }
 }
+
+/// A batch node that never answers (fault injection): the gap detector gives up in mission
+/// time and reports it, the product writes the gap's rows as degraded ("timed out"), and the
+/// launcher fails the run with the count — nothing hangs.
+#[test]
+fn an_unanswered_splice_times_out_in_mission_time() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = std::fs::canonicalize("launch/scenarios/starless_800.toml").unwrap();
+    let text = std::fs::read_to_string("launch/default.toml")
+        .unwrap()
+        .replace("scenarios/starless_800.toml", scenario.to_str().unwrap())
+        .replace("post_margin = 1500.0", "post_margin = 100.0")
+        .replace("timeout = 1800.0", "timeout = 100.0")
+        .replace(
+            "name = \"batch\"\nkind = \"batch\"",
+            "name = \"batch\"\nkind = \"batch\"\nargs = [\"--ignore-requests\"]",
+        );
+    assert!(text.contains("--ignore-requests"));
+    let launch = tmp.path().join("deaf_batch.toml");
+    std::fs::write(&launch, text).unwrap();
+    let out = tmp.path().join("run");
+    let o = Command::new(env!("CARGO_BIN_EXE_padstream"))
+        .args(["launch", launch.to_str().unwrap(), "--out"])
+        .arg(&out)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success(),
+        "the run passed with an unanswered splice"
+    );
+    assert!(
+        stderr.contains("did not answer the splice request in time"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("dropped or rejected"), "{stderr}");
+    let s = summary(&out);
+    let g = &s["gaps"][0];
+    assert_eq!(g["failure"], "timed out", "{g}");
+    assert_eq!(g["spliced_rows"], 0);
+    assert!(g["degraded_rows"].as_u64().unwrap() > 7900, "{g}");
+    assert_eq!(s["nodes"]["gap-detector"]["dropped"], 1, "{s}");
+}

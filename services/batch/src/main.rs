@@ -25,6 +25,10 @@ use padstream_messages::wire;
 struct Cli {
     #[command(flatten)]
     node: NodeArgs,
+    /// Fault injection for soak tests: take splice requests but never answer them (the gap
+    /// detector and the product must time out in mission time and say so).
+    #[arg(long)]
+    ignore_requests: bool,
 }
 
 struct Ports {
@@ -82,12 +86,14 @@ fn main() -> anyhow::Result<()> {
             &p,
             SpliceEngine::<C6>::new(tuning, c.splice, c.retention_s),
             &launch,
+            cli.ignore_requests,
         )?
     } else {
         run(
             &p,
             SpliceEngine::<C15>::new(tuning, c.splice, c.retention_s),
             &launch,
+            cli.ignore_requests,
         )?
     };
     println!("{}", counters.json_line("batch"));
@@ -98,10 +104,13 @@ fn run<const P: usize>(
     p: &Ports,
     mut engine: SpliceEngine<P>,
     launch: &Launch,
+    ignore_requests: bool,
 ) -> anyhow::Result<NodeCounters> {
     let method = launch.splice.splice.method;
     let mut counters = NodeCounters::default();
     let mut active: Vec<(u64, Active)> = Vec::new();
+    // Held, not dropped: dropping an active request would tell the client it ended.
+    let mut ignored: Vec<Active> = Vec::new();
     let mut served: Vec<Served> = Vec::new();
     let mut marks = Vec::new();
     let (mut gyro_done, mut star_done, mut gaps_done, mut ended) = (false, false, false, false);
@@ -174,6 +183,10 @@ fn run<const P: usize>(
             counters.received += 1;
             let r = *request.payload();
             match r.validate() {
+                Ok(()) if ignore_requests => {
+                    tracing::warn!(request = r.request_id, "fault injection: request ignored");
+                    ignored.push(request);
+                }
                 Ok(()) => {
                     engine.request(
                         r.request_id,
