@@ -187,6 +187,9 @@ pub struct ProductAssembler {
     release: Option<MissionTime>,
     release_all: bool,
     gaps: Vec<GapState>,
+    /// Gaps whose rows are all written, kept for the summaries (and so that a late event of
+    /// theirs is recognised).
+    done: Vec<GapState>,
     patience_ns: i64,
     latest: Option<MissionTime>,
 }
@@ -200,6 +203,7 @@ impl ProductAssembler {
             release: None,
             release_all: false,
             gaps: Vec::new(),
+            done: Vec::new(),
             patience_ns: (patience_s * 1e9) as i64,
             latest: None,
         }
@@ -218,6 +222,10 @@ impl ProductAssembler {
 
     /// A gap event (validated).
     pub fn on_gap_event(&mut self, e: &wire::GapEvent) {
+        if let Some(g) = self.done.iter_mut().find(|g| g.id == e.gap_id) {
+            g.kind = e.kind;
+            return;
+        }
         let g = match self.gaps.iter_mut().find(|g| g.id == e.gap_id) {
             Some(g) => g,
             None => {
@@ -258,6 +266,9 @@ impl ProductAssembler {
 
     /// A splice arrived.
     pub fn on_outcome(&mut self, o: SpliceOutcome) {
+        if self.done.iter().any(|g| g.id == o.gap_id) {
+            return;
+        }
         let latest = self.latest;
         if let Some(g) = self.gaps.iter_mut().find(|g| g.id == o.gap_id) {
             if !g.timed_out {
@@ -347,12 +358,24 @@ impl ProductAssembler {
             out.push(row);
             self.held.pop_front();
         }
+        // Gaps behind the written rows are finished: the per-row scan stays short.
+        if let Some(t) = out.last().map(|r| r.estimate.time) {
+            let mut k = 0;
+            while k < self.gaps.len() {
+                if self.gaps[k].resolved() && self.gaps[k].until() <= t {
+                    self.done.push(self.gaps.remove(k));
+                } else {
+                    k += 1;
+                }
+            }
+        }
     }
 
     /// The gaps so far (latencies left for the node to fill in).
     pub fn summaries(&self) -> Vec<GapSummary> {
-        self.gaps
-            .iter()
+        let mut all: Vec<&GapState> = self.done.iter().chain(&self.gaps).collect();
+        all.sort_by_key(|g| g.id);
+        all.into_iter()
             .map(|g| {
                 let o = g.outcome.as_ref();
                 let failure = if g.timed_out {

@@ -17,6 +17,7 @@ use padstream::time::MissionTime;
 use padstream::wire::splice_to_chunks;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::rpc::{Active, SpliceServer};
+use padstream_bus::sensors::SensorInputs;
 use padstream_bus::{Bus, NodeCounters, Receiver, Sender, WaitSet};
 use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
 use padstream_messages::wire;
@@ -32,11 +33,7 @@ struct Cli {
 }
 
 struct Ports {
-    gyro: Receiver<wire::GyroSample>,
-    star: Receiver<wire::StarFrame>,
-    star_mark: Receiver<wire::Watermark>,
-    gyro_end: Receiver<wire::EndOfStream>,
-    star_end: Receiver<wire::EndOfStream>,
+    inputs: SensorInputs,
     gap: Receiver<wire::GapEvent>,
     gap_mark: Receiver<wire::Watermark>,
     gap_end: Receiver<wire::EndOfStream>,
@@ -54,11 +51,7 @@ fn main() -> anyhow::Result<()> {
     let prefix = RunPrefix::new(&cli.node.prefix)?;
     let bus = Bus::join(&prefix, "batch")?;
     let p = Ports {
-        gyro: bus.receiver(Topic::Gyro, qos::GYRO_BUFFER)?,
-        star: bus.receiver(Topic::Star, qos::STAR_BUFFER)?,
-        star_mark: bus.receiver(Topic::Watermark(Stream::Star), qos::EVENT_BUFFER)?,
-        gyro_end: bus.receiver(Topic::End(Stream::Gyro), qos::EVENT_BUFFER)?,
-        star_end: bus.receiver(Topic::End(Stream::Star), qos::EVENT_BUFFER)?,
+        inputs: SensorInputs::open(&bus)?,
         gap: bus.receiver(Topic::Gap, qos::EVENT_BUFFER)?,
         gap_mark: bus.receiver(Topic::Watermark(Stream::Gap), qos::EVENT_BUFFER)?,
         gap_end: bus.receiver(Topic::End(Stream::Gap), qos::EVENT_BUFFER)?,
@@ -74,11 +67,7 @@ fn main() -> anyhow::Result<()> {
     p.gap_mark.wait_for_publishers(1, timeout)?;
     p.gap_end.wait_for_publishers(1, timeout)?;
     p.server.wait_for_clients(1, timeout)?;
-    p.gyro.wait_for_publishers(1, timeout)?;
-    p.star.wait_for_publishers(1, timeout)?;
-    p.star_mark.wait_for_publishers(1, timeout)?;
-    p.gyro_end.wait_for_publishers(1, timeout)?;
-    p.star_end.wait_for_publishers(1, timeout)?;
+    p.inputs.wait_for_publishers(timeout)?;
     let c = launch.splice;
     let tuning = FilterTuning::default();
     let counters = if launch.states == 6 {
@@ -116,32 +105,21 @@ fn run<const P: usize>(
     let (mut gyro_done, mut star_done, mut gaps_done, mut ended) = (false, false, false, false);
     let mut most_held = (0, 0);
     let ws = WaitSet::new()?;
-    let _attached = [
-        p.gyro.attach(&ws)?,
-        p.star.attach(&ws)?,
-        p.star_mark.attach(&ws)?,
-        p.gyro_end.attach(&ws)?,
-        p.star_end.attach(&ws)?,
-        p.gap.attach(&ws)?,
-        p.gap_end.attach(&ws)?,
-    ];
+    let _inputs = p.inputs.attach(&ws)?;
+    let _attached = [p.gap.attach(&ws)?, p.gap_end.attach(&ws)?];
     loop {
         let mut busy = false;
-        for rx in [&p.gyro_end, &p.star_end, &p.gap_end] {
-            rx.clear_wakeups();
-        }
-        p.gyro.clear_wakeups();
-        p.star.clear_wakeups();
-        p.star_mark.clear_wakeups();
+        p.inputs.clear_wakeups();
+        p.gap_end.clear_wakeups();
         p.gap.clear_wakeups();
         marks.clear();
-        while let Some(m) = p.star_mark.try_receive()? {
+        while let Some(m) = p.inputs.star_mark.try_receive()? {
             marks.push(m);
         }
-        if !star_done && p.star_end.try_receive()?.is_some() {
+        if !star_done && p.inputs.star_end.try_receive()?.is_some() {
             star_done = true;
         }
-        while let Some(m) = p.star.try_receive()? {
+        while let Some(m) = p.inputs.star.try_receive()? {
             busy = true;
             engine.on_star(&m);
         }
@@ -152,15 +130,15 @@ fn run<const P: usize>(
             engine.on_star_end();
         }
         for _ in 0..1024 {
-            let Some(m) = p.gyro.try_receive()? else {
+            let Some(m) = p.inputs.gyro.try_receive()? else {
                 break;
             };
             busy = true;
             engine.on_gyro(&m);
         }
-        if !gyro_done && p.gyro_end.try_receive()?.is_some() {
+        if !gyro_done && p.inputs.gyro_end.try_receive()?.is_some() {
             // Samples published before the end marker may still be queued: take them first.
-            while let Some(m) = p.gyro.try_receive()? {
+            while let Some(m) = p.inputs.gyro.try_receive()? {
                 engine.on_gyro(&m);
             }
             gyro_done = true;

@@ -11,6 +11,7 @@
 pub mod args;
 pub mod replay;
 pub mod rpc;
+pub mod sensors;
 
 pub use replay::{ReplaySettings, Replayed, replay, replay_node};
 

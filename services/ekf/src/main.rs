@@ -11,7 +11,8 @@ use padstream::launch::Launch;
 use padstream::streaming::FilterNode;
 use padstream::wire::estimate_to_wire;
 use padstream_bus::args::NodeArgs;
-use padstream_bus::{Bus, NodeCounters, Receiver, Sender, WaitSet};
+use padstream_bus::sensors::SensorInputs;
+use padstream_bus::{Bus, NodeCounters, Sender, WaitSet};
 use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
 use padstream_messages::wire::{self, filter_id};
 
@@ -25,11 +26,7 @@ struct Cli {
 }
 
 struct Ports {
-    gyro: Receiver<wire::GyroSample>,
-    star: Receiver<wire::StarFrame>,
-    gyro_end: Receiver<wire::EndOfStream>,
-    star_end: Receiver<wire::EndOfStream>,
-    star_mark: Receiver<wire::Watermark>,
+    inputs: SensorInputs,
     out: Sender<wire::AttitudeEstimate>,
     out_end: Sender<wire::EndOfStream>,
 }
@@ -43,20 +40,12 @@ fn main() -> anyhow::Result<()> {
     let prefix = RunPrefix::new(&cli.node.prefix)?;
     let bus = Bus::join(&prefix, "ekf")?;
     let ports = Ports {
-        gyro: bus.receiver(Topic::Gyro, qos::GYRO_BUFFER)?,
-        star: bus.receiver(Topic::Star, qos::STAR_BUFFER)?,
-        gyro_end: bus.receiver(Topic::End(Stream::Gyro), qos::EVENT_BUFFER)?,
-        star_end: bus.receiver(Topic::End(Stream::Star), qos::EVENT_BUFFER)?,
-        star_mark: bus.receiver(Topic::Watermark(Stream::Star), qos::EVENT_BUFFER)?,
+        inputs: SensorInputs::open(&bus)?,
         out: bus.sender(Topic::AttitudeEkf, qos::ATTITUDE_BUFFER)?,
         out_end: bus.sender(Topic::End(Stream::AttitudeEkf), qos::EVENT_BUFFER)?,
     };
     let timeout = cli.node.timeout();
-    ports.gyro.wait_for_publishers(1, timeout)?;
-    ports.star.wait_for_publishers(1, timeout)?;
-    ports.gyro_end.wait_for_publishers(1, timeout)?;
-    ports.star_end.wait_for_publishers(1, timeout)?;
-    ports.star_mark.wait_for_publishers(1, timeout)?;
+    ports.inputs.wait_for_publishers(timeout)?;
     ports
         .out
         .wait_for_subscribers(cli.node.consumers, timeout)?;
@@ -80,27 +69,17 @@ fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
     let mut seq = 0u64;
     let mut marks = Vec::new();
     let ws = WaitSet::new()?;
-    let _attached = [
-        p.gyro.attach(&ws)?,
-        p.star.attach(&ws)?,
-        p.gyro_end.attach(&ws)?,
-        p.star_end.attach(&ws)?,
-        p.star_mark.attach(&ws)?,
-    ];
+    let _inputs = p.inputs.attach(&ws)?;
     loop {
         let mut busy = false;
-        p.gyro.clear_wakeups();
-        p.star.clear_wakeups();
-        p.gyro_end.clear_wakeups();
-        p.star_end.clear_wakeups();
-        p.star_mark.clear_wakeups();
+        p.inputs.clear_wakeups();
         // A watermark promises the frames stamped before it were sent, so they are queued
         // already: take the watermarks, then the frames, then apply the watermarks.
         marks.clear();
-        while let Some(m) = p.star_mark.try_receive()? {
+        while let Some(m) = p.inputs.star_mark.try_receive()? {
             marks.push(m);
         }
-        while let Some(m) = p.star.try_receive()? {
+        while let Some(m) = p.inputs.star.try_receive()? {
             busy = true;
             node.on_star(&m);
         }
@@ -108,9 +87,9 @@ fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
             busy = true;
             node.on_star_watermark(m);
         }
-        if !star_done && p.star_end.try_receive()?.is_some() {
+        if !star_done && p.inputs.star_end.try_receive()?.is_some() {
             // Frames published before the end marker may still be queued: drain them first.
-            while let Some(m) = p.star.try_receive()? {
+            while let Some(m) = p.inputs.star.try_receive()? {
                 node.on_star(&m);
             }
             node.on_star_end();
@@ -118,15 +97,15 @@ fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
             busy = true;
         }
         for _ in 0..256 {
-            let Some(m) = p.gyro.try_receive()? else {
+            let Some(m) = p.inputs.gyro.try_receive()? else {
                 break;
             };
             busy = true;
             node.on_gyro(&m);
         }
-        if !gyro_done && p.gyro_end.try_receive()?.is_some() {
+        if !gyro_done && p.inputs.gyro_end.try_receive()?.is_some() {
             // Samples published before the end marker may still be queued: drain them first.
-            while let Some(m) = p.gyro.try_receive()? {
+            while let Some(m) = p.inputs.gyro.try_receive()? {
                 node.on_gyro(&m);
             }
             gyro_done = true;

@@ -15,7 +15,8 @@ use padstream::launch::Launch;
 use padstream::wire::method_code;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::rpc::{Pending, SpliceClient};
-use padstream_bus::{Bus, NodeCounters, Receiver, Sender, WaitSet};
+use padstream_bus::sensors::SensorInputs;
+use padstream_bus::{Bus, NodeCounters, Sender, WaitSet};
 use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
 use padstream_messages::wire::{self, gap_kind};
 
@@ -26,11 +27,7 @@ struct Cli {
 }
 
 struct Ports {
-    gyro: Receiver<wire::GyroSample>,
-    star: Receiver<wire::StarFrame>,
-    star_mark: Receiver<wire::Watermark>,
-    gyro_end: Receiver<wire::EndOfStream>,
-    star_end: Receiver<wire::EndOfStream>,
+    inputs: SensorInputs,
     gap: Sender<wire::GapEvent>,
     gap_mark: Sender<wire::Watermark>,
     gap_end: Sender<wire::EndOfStream>,
@@ -54,22 +51,14 @@ fn main() -> anyhow::Result<()> {
     let prefix = RunPrefix::new(&cli.node.prefix)?;
     let bus = Bus::join(&prefix, "gap-detector")?;
     let p = Ports {
-        gyro: bus.receiver(Topic::Gyro, qos::GYRO_BUFFER)?,
-        star: bus.receiver(Topic::Star, qos::STAR_BUFFER)?,
-        star_mark: bus.receiver(Topic::Watermark(Stream::Star), qos::EVENT_BUFFER)?,
-        gyro_end: bus.receiver(Topic::End(Stream::Gyro), qos::EVENT_BUFFER)?,
-        star_end: bus.receiver(Topic::End(Stream::Star), qos::EVENT_BUFFER)?,
+        inputs: SensorInputs::open(&bus)?,
         gap: bus.sender(Topic::Gap, qos::EVENT_BUFFER)?,
         gap_mark: bus.sender(Topic::Watermark(Stream::Gap), qos::EVENT_BUFFER)?,
         gap_end: bus.sender(Topic::End(Stream::Gap), qos::EVENT_BUFFER)?,
         splice: bus.splice_client()?,
     };
     let timeout = cli.node.timeout();
-    p.gyro.wait_for_publishers(1, timeout)?;
-    p.star.wait_for_publishers(1, timeout)?;
-    p.star_mark.wait_for_publishers(1, timeout)?;
-    p.gyro_end.wait_for_publishers(1, timeout)?;
-    p.star_end.wait_for_publishers(1, timeout)?;
+    p.inputs.wait_for_publishers(timeout)?;
     p.gap_mark
         .wait_for_subscribers(cli.node.consumers, timeout)?;
     p.gap.wait_for_subscribers(cli.node.consumers, timeout)?;
@@ -95,34 +84,23 @@ fn run(p: &Ports, launch: &Launch, peer_timeout: Duration) -> anyhow::Result<Nod
     let (mut gyro_done, mut star_done, mut ended) = (false, false, false);
     let mut ended_at = None;
     let ws = WaitSet::new()?;
-    let _attached = [
-        p.gyro.attach(&ws)?,
-        p.star.attach(&ws)?,
-        p.star_mark.attach(&ws)?,
-        p.gyro_end.attach(&ws)?,
-        p.star_end.attach(&ws)?,
-    ];
+    let _inputs = p.inputs.attach(&ws)?;
     let reject = |counters: &mut NodeCounters, what: &str, seq: u64, reason: String| {
         counters.rejected += 1;
         tracing::warn!(stream = what, seq, %reason, "rejected");
     };
     loop {
         let mut busy = false;
-        for rx in [&p.gyro_end, &p.star_end] {
-            rx.clear_wakeups();
-        }
-        p.gyro.clear_wakeups();
-        p.star.clear_wakeups();
-        p.star_mark.clear_wakeups();
+        p.inputs.clear_wakeups();
         // As in the filter node: watermarks, then the frames they vouch for, then apply them.
         marks.clear();
-        while let Some(m) = p.star_mark.try_receive()? {
+        while let Some(m) = p.inputs.star_mark.try_receive()? {
             marks.push(m);
         }
-        if !star_done && p.star_end.try_receive()?.is_some() {
+        if !star_done && p.inputs.star_end.try_receive()?.is_some() {
             star_done = true;
         }
-        while let Some(m) = p.star.try_receive()? {
+        while let Some(m) = p.inputs.star.try_receive()? {
             busy = true;
             counters.received += 1;
             if let Err(r) = detector.on_star_message(&m, &mut events) {
@@ -133,10 +111,10 @@ fn run(p: &Ports, launch: &Launch, peer_timeout: Duration) -> anyhow::Result<Nod
             counters.received += 1;
             detector.on_watermark(m.time_ns, &mut events);
         }
-        if !gyro_done && p.gyro_end.try_receive()?.is_some() {
+        if !gyro_done && p.inputs.gyro_end.try_receive()?.is_some() {
             gyro_done = true;
         }
-        while let Some(m) = p.gyro.try_receive()? {
+        while let Some(m) = p.inputs.gyro.try_receive()? {
             busy = true;
             counters.received += 1;
             if let Err(r) = detector.on_gyro_message(&m, &mut events) {
