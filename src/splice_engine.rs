@@ -11,7 +11,7 @@
 //! are degraded; so does, as a safety net, one whose start is no longer buffered. Memory: the
 //! buffers hold `retention × (events + estimates per second)`; at 10 Hz with 1 Hz stars about
 //! 21 events and 10 estimates per second (measured on the default run: 121 000 events and
-//! 58 000 estimates for 5800 s).
+//! 58 000 estimates for 5800 s), 4152 bytes: 72 MB for the default 3 orbits.
 
 use std::collections::VecDeque;
 
@@ -435,5 +435,22 @@ mod tests {
         assert!(why.contains("longer than the buffer"), "{r:?}");
         assert!(served[0].splice.rows.is_empty());
         assert!(rows.iter().all(|r| r.source == Source::Ekf));
+    }
+}
+
+#[cfg(test)]
+mod sizes {
+    use crate::estimators::Estimate;
+    use crate::estimators::events::Event;
+
+    /// The memory figure of the module docs rests on these sizes: 21 events of 72 bytes and 10
+    /// estimates of 264 bytes per second of retention at 10 Hz with 1 Hz stars, 4152 bytes.
+    #[test]
+    fn buffer_sizes_stay_as_documented() {
+        let per_second = 21 * std::mem::size_of::<Event>() + 10 * std::mem::size_of::<Estimate>();
+        assert!(
+            (3_000..=5_000).contains(&per_second),
+            "{per_second} bytes per second of retention"
+        );
     }
 }
