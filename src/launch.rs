@@ -344,6 +344,14 @@ impl Launch {
                 ));
             }
         }
+        let has = |k: NodeKind| raw.node.iter().any(|n| n.kind == k);
+        if has(NodeKind::GapDetector) != has(NodeKind::Batch) {
+            return Err(invalid(
+                "node",
+                "a gap-detector node and a batch node go together (one asks, the other splices)"
+                    .into(),
+            ));
+        }
         Ok(Launch {
             name: raw.name,
             speed,
@@ -419,6 +427,9 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("filter.states"), "{e}");
+        let lonely = GOOD.to_string() + "[[node]]\nname = \"g\"\nkind = \"gap-detector\"\n";
+        let e = parse(&lonely).unwrap_err().to_string();
+        assert!(e.contains("go together"), "{e}");
         let twice = GOOD.to_string()
             + "[[node]]\nname = \"a\"\nkind = \"ekf\"\n[[node]]\nname = \"a\"\nkind = \"product\"\n";
         assert!(
