@@ -7,8 +7,11 @@
 //! speed = "max"                 # or a factor of real time, e.g. 1 or 100
 //! out = "out/default"
 //! [source]
-//! scenario = "scenarios/starless_800.toml"   # relative to the launch file; or data = "DIR"
+//! scenario = "scenarios/starless_800.toml"   # relative to the launch file; or data = "DIR",
+//!                                            # or gyro = "FILE" with star = "FILE"
 //! # duration = 300.0          # optional: simulate this many s instead of the scenario's own
+//! # on_bad_record = "skip"    # or "fail": what a bad record of a telemetry file does
+//! # max_rate = 1.0            # rad/s: a gyro sample above this is rejected
 //! [filter]
 //! states = 15                   # 6 or 15
 //! [[node]]
@@ -20,6 +23,9 @@
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
+
+use crate::formats::telemetry_dir::TelemetryPaths;
+use crate::formats::validation::InputOptions;
 
 /// Why a launch file cannot be used; each variant names the file and the key.
 #[derive(Debug, thiserror::Error)]
@@ -74,13 +80,56 @@ pub fn parse_speed(text: &str) -> Result<Speed, String> {
     }
 }
 
+/// Command-line overrides of the `[source]` input policy (`padstream launch`, `run`,
+/// `estimate`, `noise` and every node take them).
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct InputArgs {
+    /// What a bad record of a telemetry file does: `skip` (reject it with file:line and reason,
+    /// count it, go on) or `fail` (stop at it).
+    #[arg(long)]
+    pub on_bad_record: Option<crate::formats::validation::OnBadRecord>,
+    /// A gyro sample whose rate about any axis is above this is rejected, rad/s.
+    #[arg(long)]
+    pub max_rate: Option<f64>,
+}
+
+impl InputArgs {
+    /// `base` with these overrides.
+    pub fn apply(&self, base: InputOptions) -> Result<InputOptions, String> {
+        let mut o = base;
+        if let Some(p) = self.on_bad_record {
+            o.on_bad_record = p;
+        }
+        if let Some(m) = self.max_rate {
+            if !(m.is_finite() && m > 0.0) {
+                return Err(format!("--max-rate {m} is not a positive rate in rad/s"));
+            }
+            o.max_rate_rad_s = m;
+        }
+        Ok(o)
+    }
+
+    /// The same overrides as command-line arguments, for the nodes of a run.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        if let Some(p) = self.on_bad_record {
+            a.extend(["--on-bad-record".to_string(), p.name().to_string()]);
+        }
+        if let Some(m) = self.max_rate {
+            a.extend(["--max-rate".to_string(), format!("{m:e}")]);
+        }
+        a
+    }
+}
+
 /// Where a run's telemetry comes from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Source {
     /// Simulated from a scenario file.
     Scenario(PathBuf),
-    /// Read from a telemetry directory (gyro.csv, star.csv).
-    Data(PathBuf),
+    /// Read from telemetry files: `data = DIR` (gyro.csv, star.csv and, if present, truth.csv,
+    /// starless.csv) or `gyro = FILE`, `star = FILE`.
+    Files(TelemetryPaths),
 }
 
 /// The kind of a node.
@@ -131,7 +180,12 @@ pub struct NodeSpec {
 struct RawSource {
     scenario: Option<PathBuf>,
     data: Option<PathBuf>,
+    gyro: Option<PathBuf>,
+    star: Option<PathBuf>,
+    truth: Option<PathBuf>,
     duration: Option<f64>,
+    on_bad_record: Option<String>,
+    max_rate: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -227,6 +281,9 @@ pub struct Launch {
     /// Mission seconds to simulate of a scenario source (`[source] duration`), in place of the
     /// scenario's own duration; e.g. a short run for a real-time benchmark.
     pub duration: Option<f64>,
+    /// How the telemetry files' bad records are handled (`[source] on_bad_record` = skip|fail,
+    /// `max_rate` rad/s).
+    pub input: InputOptions,
     /// Filter states: 6 or 15.
     pub states: u8,
     /// Gap detection and splicing.
@@ -274,16 +331,42 @@ impl Launch {
             }
         };
         let base = path.parent().unwrap_or(Path::new("."));
-        let source = match (raw.source.scenario, raw.source.data) {
-            (Some(s), None) => Source::Scenario(base.join(s)),
-            (None, Some(d)) => Source::Data(base.join(d)),
+        let r = &raw.source;
+        let source = match (&r.scenario, &r.data, &r.gyro, &r.star) {
+            (Some(s), None, None, None) => Source::Scenario(base.join(s)),
+            (None, Some(d), None, None) => Source::Files(TelemetryPaths::of_dir(&base.join(d))),
+            (None, None, Some(g), Some(st)) => Source::Files(TelemetryPaths {
+                gyro: base.join(g),
+                star: base.join(st),
+                truth: r.truth.as_ref().map(|t| base.join(t)),
+                starless: None,
+            }),
             _ => {
                 return Err(invalid(
                     "source",
-                    "give exactly one of `scenario` and `data`".into(),
+                    "give exactly one of `scenario`, `data` or the pair `gyro`, `star`".into(),
                 ));
             }
         };
+        if r.truth.is_some() && r.gyro.is_none() {
+            return Err(invalid(
+                "source.truth",
+                "a truth file goes with `gyro` and `star` files".into(),
+            ));
+        }
+        let mut input = InputOptions::default();
+        if let Some(p) = &r.on_bad_record {
+            input.on_bad_record = p.parse().map_err(|e| invalid("source.on_bad_record", e))?;
+        }
+        if let Some(m) = r.max_rate {
+            if !(m.is_finite() && m > 0.0) {
+                return Err(invalid(
+                    "source.max_rate",
+                    format!("{m} is not a positive rate in rad/s"),
+                ));
+            }
+            input.max_rate_rad_s = m;
+        }
         let duration = raw.source.duration;
         if let Some(d) = duration {
             if !(d.is_finite() && d > 0.0) {
@@ -292,7 +375,7 @@ impl Launch {
                     format!("{d} is not a positive number of seconds"),
                 ));
             }
-            if matches!(source, Source::Data(_)) {
+            if matches!(source, Source::Files(_)) {
                 return Err(invalid(
                     "source.duration",
                     "only a scenario source has a duration to override".into(),
@@ -358,6 +441,7 @@ impl Launch {
             out: raw.out,
             source,
             duration,
+            input,
             states,
             splice,
             nodes: raw.node,

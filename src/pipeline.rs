@@ -12,7 +12,10 @@ use serde_json::json;
 
 use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
 use crate::formats::csv::FileMeta;
-use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry, write_product};
+use crate::formats::sensor_input::gyro_epoch;
+use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry_files, write_product};
+use crate::formats::timestamps::epoch_label;
+use crate::formats::validation::InputReport;
 use crate::gap_detector::{GapDetector, GapSettings};
 use crate::launch::{Launch, Source};
 use crate::metrics::{Metrics, in_gaps, metrics};
@@ -76,7 +79,7 @@ pub struct RunOutput {
 pub fn launch_scenario(launch: &Launch) -> Result<Option<Scenario>, RunError> {
     match &launch.source {
         Source::Scenario(path) => Ok(Some(scenario_file(launch, path)?)),
-        Source::Data(_) => Ok(None),
+        Source::Files(_) => Ok(None),
     }
 }
 
@@ -88,17 +91,29 @@ fn scenario_file(launch: &Launch, path: &Path) -> Result<Scenario, RunError> {
     Ok(s)
 }
 
-/// The telemetry of a launch file's source, with truth when simulated.
+/// The telemetry of a launch file's source, with truth when simulated. Bad records of telemetry
+/// files are handled by the launch file's policy and reported by [`load_source_reported`].
 pub fn load_source(launch: &Launch) -> Result<(SimData, String), RunError> {
+    load_source_reported(launch).map(|(d, e, _)| (d, e))
+}
+
+/// [`load_source`] with what reading each telemetry file found (none for a scenario).
+pub fn load_source_reported(
+    launch: &Launch,
+) -> Result<(SimData, String, Vec<InputReport>), RunError> {
     let dir = match &launch.source {
         Source::Scenario(path) => {
             let s = scenario_file(launch, path)?;
             let epoch = s.epoch.clone();
-            return Ok((Simulation::new(s.sim_config()?).collect_all(), epoch));
+            return Ok((
+                Simulation::new(s.sim_config()?).collect_all(),
+                epoch,
+                Vec::new(),
+            ));
         }
-        Source::Data(dir) => dir,
+        Source::Files(paths) => paths,
     };
-    let d = read_telemetry(dir)?;
+    let d = read_telemetry_files(dir, &launch.input)?;
     Ok((
         SimData {
             gyro: d.gyro,
@@ -107,29 +122,16 @@ pub fn load_source(launch: &Launch) -> Result<(SimData, String), RunError> {
             starless: d.starless.unwrap_or_default(),
         },
         d.epoch.unwrap_or_default(),
+        d.inputs,
     ))
 }
 
-/// The epoch label of a launch file's source, without loading its data: the scenario's
-/// `epoch`, or the `# epoch = …` header of the gyro file.
+/// The epoch label of a launch file's source (TAI), without simulating it: the scenario's
+/// `epoch`, or the gyro file's.
 pub fn source_epoch(launch: &Launch) -> Result<String, RunError> {
     match &launch.source {
         Source::Scenario(path) => Ok(Scenario::from_file(path)?.epoch),
-        Source::Data(dir) => {
-            let path = dir.join(crate::formats::telemetry_dir::GYRO_FILE);
-            let text = std::fs::read_to_string(&path).map_err(|source| {
-                RunError::Read(ReadError::Io {
-                    file: path.display().to_string(),
-                    source,
-                })
-            })?;
-            Ok(text
-                .lines()
-                .take_while(|l| l.starts_with('#'))
-                .find_map(|l| l.strip_prefix("# epoch = "))
-                .unwrap_or_default()
-                .to_string())
-        }
+        Source::Files(paths) => Ok(epoch_label(gyro_epoch(&paths.gyro, &launch.input)?)),
     }
 }
 
@@ -299,7 +301,7 @@ pub fn write_summary(
     ekf: &[Estimate],
     rows: &[ProductRow],
     gaps: &[GapSummary],
-    nodes: serde_json::Value,
+    counts: &RunCounts,
 ) -> Result<PathBuf, RunError> {
     let truth = (!data.truth.is_empty()).then_some(&data.truth);
     let product: Vec<Estimate> = rows.iter().map(|r| r.estimate).collect();
@@ -338,7 +340,8 @@ pub fn write_summary(
             "degraded": count(|s| *s == RowSource::Degraded),
         },
         "gaps": gap_list,
-        "nodes": nodes,
+        "inputs": counts.inputs,
+        "nodes": counts.nodes,
         "metrics": {"whole": metrics_json(&whole), "starless": metrics_json(&starless)},
     });
     let path = out.join(SUMMARY_FILE);
@@ -348,6 +351,16 @@ pub fn write_summary(
         source,
     })?;
     Ok(path)
+}
+
+/// What a run counted: per node (`received`, `rejected`, `dropped`, `published`), and per
+/// telemetry file read (records, rejections and the first reasons).
+#[derive(Debug, Clone, Default)]
+pub struct RunCounts {
+    /// Node name → counters.
+    pub nodes: serde_json::Value,
+    /// What reading each telemetry file found (none for a simulated source).
+    pub inputs: Vec<InputReport>,
 }
 
 /// The filter's estimates of a run's telemetry, as the ekf node computes them.
@@ -428,7 +441,7 @@ pub fn product_rows(
 /// launch file's `out`).
 pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, RunError> {
     let out = out.map_or_else(|| launch.out.clone(), Path::to_path_buf);
-    let (data, epoch) = load_source(launch)?;
+    let (data, epoch, inputs) = load_source_reported(launch)?;
     let RunProducts {
         estimates,
         counters,
@@ -459,7 +472,8 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
             "published": estimates.len(),
         }
     });
-    let summary_path = write_summary(&out, launch, &data, &estimates, &rows, &gaps, nodes)?;
+    let counts = RunCounts { nodes, inputs };
+    let summary_path = write_summary(&out, launch, &data, &estimates, &rows, &gaps, &counts)?;
     Ok(RunOutput {
         product,
         summary: summary_path,

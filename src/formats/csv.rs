@@ -8,6 +8,7 @@ use padstream_messages::{GyroStatus, StarStatus};
 
 use crate::attitude::{Quat, from_wire, to_wire};
 use crate::estimators::{CalibrationEstimate, Estimate};
+use crate::formats::validation::BadKind;
 use crate::offline::{Method, ProductRow, Source};
 use crate::telemetry::{
     GyroSample, StarFrame, StarMeasurement, StarReading, StarlessInterval, TruthSample,
@@ -43,36 +44,49 @@ pub trait CsvRecord {
         Self: Sized;
 }
 
-/// A field that could not be read: which column and why.
+/// A field that could not be read: which column, what class of fault and why.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FieldError {
     /// Index of the column.
     pub column: usize,
+    /// The class of fault.
+    pub kind: BadKind,
     /// Why it was rejected.
     pub reason: String,
 }
 
-fn field_err(column: usize, reason: impl Into<String>) -> FieldError {
+fn field_err(column: usize, kind: BadKind, reason: impl Into<String>) -> FieldError {
     FieldError {
         column,
+        kind,
         reason: reason.into(),
     }
 }
 
 fn int(fields: &[&str], i: usize) -> Result<i64, FieldError> {
-    fields[i]
-        .trim()
-        .parse()
-        .map_err(|_| field_err(i, format!("`{}` is not an integer", fields[i])))
+    fields[i].trim().parse().map_err(|_| {
+        field_err(
+            i,
+            BadKind::Unparseable,
+            format!("`{}` is not an integer", fields[i]),
+        )
+    })
 }
 
 fn float(fields: &[&str], i: usize) -> Result<f64, FieldError> {
-    let v: f64 = fields[i]
-        .trim()
-        .parse()
-        .map_err(|_| field_err(i, format!("`{}` is not a number", fields[i])))?;
+    let v: f64 = fields[i].trim().parse().map_err(|_| {
+        field_err(
+            i,
+            BadKind::Unparseable,
+            format!("`{}` is not a number", fields[i]),
+        )
+    })?;
     if !v.is_finite() {
-        return Err(field_err(i, format!("`{}` is not finite", fields[i])));
+        return Err(field_err(
+            i,
+            BadKind::NotFinite,
+            format!("`{}` is not finite", fields[i]),
+        ));
     }
     Ok(v)
 }
@@ -96,7 +110,8 @@ fn quat_at(fields: &[&str], i: usize) -> Result<Quat, FieldError> {
         float(fields, i + 2)?,
         float(fields, i + 3)?,
     ];
-    from_wire(q, QUATERNION_NORM_TOLERANCE).map_err(|e| field_err(i, e.to_string()))
+    from_wire(q, QUATERNION_NORM_TOLERANCE)
+        .map_err(|e| field_err(i, BadKind::NonUnitQuaternion, e.to_string()))
 }
 
 /// Why a telemetry file could not be read.
@@ -303,18 +318,20 @@ impl CsvRecord for GyroSample {
         if interval_ns <= 0 {
             return Err(field_err(
                 2,
+                BadKind::Time,
                 format!("interval {interval_ns} ns is not positive"),
             ));
         }
         Ok(GyroSample {
             time: MissionTime(int(f, 0)?),
-            seq: u64::try_from(seq).map_err(|_| field_err(1, "negative sequence number"))?,
+            seq: u64::try_from(seq)
+                .map_err(|_| field_err(1, BadKind::Unparseable, "negative sequence number"))?,
             interval_ns,
             angle_increment_rad: vec3_at(f, 3)?,
             status: f[6]
                 .trim()
                 .parse::<GyroStatus>()
-                .map_err(|e| field_err(6, e.to_string()))?,
+                .map_err(|e| field_err(6, BadKind::Status, e.to_string()))?,
         })
     }
 }
@@ -352,11 +369,11 @@ impl CsvRecord for StarFrame {
         let status = f[9]
             .trim()
             .parse::<StarStatus>()
-            .map_err(|e| field_err(9, e.to_string()))?;
+            .map_err(|e| field_err(9, BadKind::Status, e.to_string()))?;
         let reading = if status.is_valid() {
             let sigma_rad = vec3_at(f, 6)?;
             if let Some(i) = (0..3).find(|&i| sigma_rad[i] <= 0.0) {
-                return Err(field_err(6 + i, "sigma must be positive"));
+                return Err(field_err(6 + i, BadKind::Sigma, "sigma must be positive"));
             }
             StarReading::Valid(StarMeasurement {
                 attitude: quat_at(f, 2)?,
@@ -364,14 +381,19 @@ impl CsvRecord for StarFrame {
             })
         } else {
             if let Some(i) = (2..9).find(|&i| !f[i].trim().is_empty()) {
-                return Err(field_err(i, format!("a `{status}` frame carries no value")));
+                return Err(field_err(
+                    i,
+                    BadKind::Status,
+                    format!("a `{status}` frame carries no value"),
+                ));
             }
             StarReading::Blind(status)
         };
         let seq = int(f, 1)?;
         Ok(StarFrame {
             time: MissionTime(int(f, 0)?),
-            seq: u64::try_from(seq).map_err(|_| field_err(1, "negative sequence number"))?,
+            seq: u64::try_from(seq)
+                .map_err(|_| field_err(1, BadKind::Unparseable, "negative sequence number"))?,
             reading,
         })
     }
@@ -424,15 +446,20 @@ impl CsvRecord for StarlessInterval {
         let start = MissionTime(int(f, 0)?);
         let end = MissionTime(int(f, 1)?);
         if end <= start {
-            return Err(field_err(1, "the interval ends before it starts"));
+            return Err(field_err(
+                1,
+                BadKind::Time,
+                "the interval ends before it starts",
+            ));
         }
         let cause = f[2]
             .trim()
             .parse::<StarStatus>()
-            .map_err(|e| field_err(2, e.to_string()))?;
+            .map_err(|e| field_err(2, BadKind::Status, e.to_string()))?;
         if cause.is_valid() {
             return Err(field_err(
                 2,
+                BadKind::Status,
                 "`valid` is not a cause of a starless interval",
             ));
         }
@@ -491,11 +518,21 @@ impl CsvRecord for ProductRow {
             "ekf" => Source::Ekf,
             "degraded" => Source::Degraded,
             other => match other.strip_prefix("splice:") {
-                Some(m) => Source::Splice(m.parse::<Method>().map_err(|e| field_err(20, e))?),
-                None => return Err(field_err(20, format!("unknown source `{other}`"))),
+                Some(m) => Source::Splice(
+                    m.parse::<Method>()
+                        .map_err(|e| field_err(20, BadKind::Status, e))?,
+                ),
+                None => {
+                    return Err(field_err(
+                        20,
+                        BadKind::Status,
+                        format!("unknown source `{other}`"),
+                    ));
+                }
             },
         };
-        let flags = u32::try_from(int(f, 21)?).map_err(|_| field_err(21, "flags out of range"))?;
+        let flags = u32::try_from(int(f, 21)?)
+            .map_err(|_| field_err(21, BadKind::Unparseable, "flags out of range"))?;
         Ok(ProductRow {
             estimate: Estimate {
                 time: MissionTime(int(f, 0)?),

@@ -5,4 +5,8 @@
 //! then one record per line. The same files are what real telemetry will be read from.
 
 pub mod csv;
+pub mod sensor_input;
 pub mod telemetry_dir;
+pub mod telemetry_export;
+pub mod timestamps;
+pub mod validation;

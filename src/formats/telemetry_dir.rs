@@ -1,4 +1,5 @@
-//! A telemetry directory: `gyro.csv`, `star.csv`, `truth.csv`, `starless.csv`.
+//! A telemetry directory: `gyro.csv`, `star.csv`, `truth.csv`, `starless.csv`, and the run's
+//! telemetry files wherever they are.
 //!
 //! `padstream simulate` writes one; the estimators and replays read one. Truth and starless
 //! files exist only for simulated data.
@@ -9,6 +10,10 @@ use std::path::{Path, PathBuf};
 
 pub use crate::formats::csv::ReadError;
 use crate::formats::csv::{CsvWriter, FileMeta, read_csv};
+use crate::formats::sensor_input::{gyro_epoch, read_gyro_input, read_star_input};
+use crate::formats::telemetry_export::{ExportLayout, export_gyro, export_star};
+use crate::formats::timestamps::epoch_label;
+use crate::formats::validation::{InputOptions, InputReport};
 use crate::offline::ProductRow;
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::Simulation;
@@ -155,7 +160,7 @@ pub fn write_simulation(
     Ok(summary)
 }
 
-/// A telemetry directory read back: gyro and star streams, and truth where present.
+/// Telemetry read back: gyro and star streams, and truth where present.
 #[derive(Debug, Clone)]
 pub struct TelemetryData {
     /// Gyro samples in file order.
@@ -166,10 +171,39 @@ pub struct TelemetryData {
     pub truth: Option<Vec<TruthSample>>,
     /// Imposed starless intervals (`starless.csv`, simulated data only).
     pub starless: Option<Vec<StarlessInterval>>,
-    /// The gyro file's `epoch` header.
+    /// Mission time 0 as a TAI calendar label (the gyro file's epoch).
     pub epoch: Option<String>,
     /// The true scale factors and misalignments (`truth.csv` header), `[k(3), m(6)]`.
     pub true_calibration: Option<[f64; 9]>,
+    /// What reading the gyro and the star file found (records, rejections).
+    pub inputs: Vec<InputReport>,
+}
+
+/// The files of a run's telemetry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TelemetryPaths {
+    /// The gyro file (either dialect of `formats::sensor_input`).
+    pub gyro: PathBuf,
+    /// The star file (either dialect).
+    pub star: PathBuf,
+    /// Truth, for simulated data.
+    pub truth: Option<PathBuf>,
+    /// The imposed starless intervals, for simulated data.
+    pub starless: Option<PathBuf>,
+}
+
+impl TelemetryPaths {
+    /// The files of a telemetry directory: `gyro.csv`, `star.csv`, and `truth.csv`,
+    /// `starless.csv` where they exist.
+    pub fn of_dir(dir: &Path) -> TelemetryPaths {
+        let optional = |name: &str| dir.join(name).exists().then(|| dir.join(name));
+        TelemetryPaths {
+            gyro: dir.join(GYRO_FILE),
+            star: dir.join(STAR_FILE),
+            truth: optional(TRUTH_FILE),
+            starless: optional(STARLESS_FILE),
+        }
+    }
 }
 
 /// `a b c ...` of a header value as exactly `N` numbers.
@@ -183,13 +217,20 @@ fn numbers<const N: usize>(text: &str) -> Option<[f64; N]> {
 }
 
 /// Reads `gyro.csv` and `star.csv` from `dir`, and `truth.csv`/`starless.csv` if they exist.
-pub fn read_telemetry(dir: &Path) -> Result<TelemetryData, ReadError> {
-    let gyro = read_csv::<GyroSample>(&dir.join(GYRO_FILE))?;
-    let stars = read_csv::<StarFrame>(&dir.join(STAR_FILE))?;
-    let optional = |name: &str| dir.join(name).exists().then(|| dir.join(name));
-    let (truth, true_calibration) = match optional(TRUTH_FILE) {
+pub fn read_telemetry(dir: &Path, options: &InputOptions) -> Result<TelemetryData, ReadError> {
+    read_telemetry_files(&TelemetryPaths::of_dir(dir), options)
+}
+
+/// Reads the files of `paths`; bad gyro and star records are handled by `options`.
+pub fn read_telemetry_files(
+    paths: &TelemetryPaths,
+    options: &InputOptions,
+) -> Result<TelemetryData, ReadError> {
+    let gyro = read_gyro_input(&paths.gyro, options)?;
+    let stars = read_star_input(&paths.star, options, gyro.epoch)?;
+    let (truth, true_calibration) = match &paths.truth {
         Some(p) => {
-            let file = read_csv::<TruthSample>(&p)?;
+            let file = read_csv::<TruthSample>(p)?;
             let k = file.meta("scale_factor").and_then(numbers::<3>);
             let m = file.meta("misalignment").and_then(numbers::<6>);
             let calibration = k.zip(m).map(|(k, m)| {
@@ -202,18 +243,40 @@ pub fn read_telemetry(dir: &Path) -> Result<TelemetryData, ReadError> {
         }
         None => (None, None),
     };
-    let starless = match optional(STARLESS_FILE) {
-        Some(p) => Some(read_csv::<StarlessInterval>(&p)?.records),
+    let starless = match &paths.starless {
+        Some(p) => Some(read_csv::<StarlessInterval>(p)?.records),
         None => None,
     };
     Ok(TelemetryData {
-        epoch: gyro.meta("epoch").map(str::to_string),
+        epoch: Some(epoch_label(gyro.epoch)),
         gyro: gyro.records,
         stars: stars.records,
         truth,
         starless,
         true_calibration,
+        inputs: vec![gyro.report, stars.report],
     })
+}
+
+/// Rewrites the simulator's `gyro.csv` and `star.csv` in `dir` in the mission-telemetry dialect
+/// with `layout`'s declarations (truth and starless files stay as they are: their times are
+/// mission time from the same epoch).
+pub fn export_telemetry_dir(dir: &Path, layout: &ExportLayout) -> Result<(), WriteError> {
+    let read_err = |e: ReadError| WriteError::Io {
+        path: dir.to_path_buf(),
+        source: io::Error::new(io::ErrorKind::InvalidData, e.to_string()),
+    };
+    let data = read_telemetry(dir, &InputOptions::default()).map_err(read_err)?;
+    let gyro_path = dir.join(GYRO_FILE);
+    let epoch = gyro_epoch(&gyro_path, &InputOptions::default()).map_err(read_err)?;
+    let period = data.gyro.first().map_or(100_000_000, |g| g.interval_ns);
+    let source = "padstream simulate --telemetry";
+    let gyro = export_gyro(&data.gyro, epoch, period, layout, source);
+    std::fs::write(&gyro_path, gyro).map_err(io_at(&gyro_path))?;
+    let star_path = dir.join(STAR_FILE);
+    let star = export_star(&data.stars, epoch, layout, source);
+    std::fs::write(&star_path, star).map_err(io_at(&star_path))?;
+    Ok(())
 }
 
 /// Writes an attitude product file (`padstream-attitude/1`).

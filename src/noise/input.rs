@@ -1,6 +1,7 @@
 //! Gyro data for the noise analysis, from the telemetry files.
 //!
-//! Two layouts are read: `padstream-gyro/1` files (angle increments, docs/formats.md), and plain
+//! Three layouts are read: `padstream-gyro/1` and `padstream-telemetry-gyro/1` files
+//! (docs/formats.md), and plain
 //! CSV with `#` comment lines, a column line, a time column `t_s` (s) or `time_ns` (ns), and
 //! three rate columns named `*_rad_s` or three angle columns named `*_rad` (the layout of
 //! recorded IMU data such as `../shared/testdata/real_gyro/`). Samples must be evenly spaced;
@@ -11,7 +12,9 @@ use std::path::Path;
 use padstream_messages::GyroStatus;
 
 use super::allan::{Series, integrate};
-use crate::formats::csv::{ReadError, read_csv};
+use crate::formats::csv::ReadError;
+use crate::formats::sensor_input::parse_gyro_input;
+use crate::formats::validation::InputOptions;
 use crate::telemetry::GyroSample;
 
 /// How the three data columns are to be read.
@@ -93,18 +96,25 @@ fn build(tau0: f64, segments: Vec<[Vec<f64>; 3]>, kind: InputKind, what: String)
     }
 }
 
-/// Reads gyro data from `path` (either layout); `kind` overrides the column interpretation of
-/// a plain CSV.
-pub fn read_gyro(path: &Path, kind: Option<InputKind>) -> Result<GyroSeries, ReadError> {
+/// Reads gyro data from `path` (any layout); `kind` overrides the column interpretation of
+/// a plain CSV. padstream gyro files (simulator or mission telemetry) are validated record by
+/// record under `options`.
+pub fn read_gyro(
+    path: &Path,
+    kind: Option<InputKind>,
+    options: &InputOptions,
+) -> Result<GyroSeries, ReadError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ReadError::Io {
+    let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
         file: file.clone(),
         source,
     })?;
-    if text.starts_with("# padstream-gyro/") {
-        let samples = read_csv::<GyroSample>(path)?.records;
-        return Ok(from_samples(&samples, &file));
+    if bytes.starts_with(b"# padstream-gyro/") || bytes.starts_with(b"# padstream-telemetry-gyro/")
+    {
+        let input = parse_gyro_input(&bytes, &file, options)?;
+        return Ok(from_samples(&input.records, &file));
     }
+    let text = String::from_utf8_lossy(&bytes);
     let mut lines = text
         .lines()
         .enumerate()

@@ -32,9 +32,20 @@ pub struct NodeArgs {
     /// for latency measurements.
     #[arg(long)]
     pub latency_log: Option<PathBuf>,
+    /// The run's overrides of the launch file's input policy.
+    #[command(flatten)]
+    pub input: padstream::launch::InputArgs,
 }
 
 impl NodeArgs {
+    /// The run's launch file with the command line's input overrides.
+    pub fn load_launch(&self) -> Result<padstream::launch::Launch, String> {
+        let mut launch =
+            padstream::launch::Launch::from_file(&self.launch).map_err(|e| e.to_string())?;
+        launch.input = self.input.apply(launch.input)?;
+        Ok(launch)
+    }
+
     /// The peer timeout.
     pub fn timeout(&self) -> Duration {
         Duration::from_secs_f64(self.peer_timeout.clamp(0.0, 3600.0))

@@ -218,8 +218,7 @@ pub fn replay_node<T: Replayed>(
 ) -> Result<(), String> {
     use clap::Parser;
     let cli = ReplayCli::parse();
-    let launch =
-        padstream::launch::Launch::from_file(&cli.node.launch).map_err(|e| e.to_string())?;
+    let launch = cli.node.load_launch()?;
     let speed = args::speed(cli.node.speed.as_deref(), launch.speed)?;
     let prefix = RunPrefix::new(&cli.node.prefix).map_err(|e| e.to_string())?;
     let bus = Bus::join(&prefix, name).map_err(|e| e.to_string())?;

@@ -7,7 +7,6 @@ use std::time::Duration;
 
 use clap::Parser;
 use padstream::estimators::{C6, C15, FilterTuning};
-use padstream::launch::Launch;
 use padstream::streaming::FilterNode;
 use padstream::wire::estimate_to_wire;
 use padstream_bus::args::NodeArgs;
@@ -36,7 +35,7 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    let launch = Launch::from_file(&cli.node.launch)?;
+    let launch = cli.node.load_launch().map_err(anyhow::Error::msg)?;
     let prefix = RunPrefix::new(&cli.node.prefix)?;
     let bus = Bus::join(&prefix, "ekf")?;
     let ports = Ports {

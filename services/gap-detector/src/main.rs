@@ -47,7 +47,7 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    let launch = Launch::from_file(&cli.node.launch)?;
+    let launch = cli.node.load_launch().map_err(anyhow::Error::msg)?;
     let prefix = RunPrefix::new(&cli.node.prefix)?;
     let bus = Bus::join(&prefix, "gap-detector")?;
     let p = Ports {

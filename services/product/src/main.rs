@@ -5,7 +5,6 @@
 use std::time::{Duration, Instant, SystemTime};
 
 use clap::Parser;
-use padstream::launch::Launch;
 use std::collections::HashMap;
 
 use anyhow::Context;
@@ -39,7 +38,7 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    let launch = Launch::from_file(&cli.node.launch)?;
+    let launch = cli.node.load_launch().map_err(anyhow::Error::msg)?;
     let prefix = RunPrefix::new(&cli.node.prefix)?;
     let bus = Bus::join(&prefix, "product")?;
     let timeout = cli.node.timeout();

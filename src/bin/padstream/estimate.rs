@@ -8,6 +8,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use padstream::estimators::FilterTuning;
 use padstream::formats::csv::{FileMeta, read_csv};
 use padstream::formats::telemetry_dir::{read_telemetry, write_product};
+use padstream::formats::validation::InputOptions;
+use padstream::launch::InputArgs;
 use padstream::metrics::{format_table, in_gaps, metrics};
 use padstream::offline::{Method, ProductRow, Source, SpliceSettings, estimate, splice};
 
@@ -38,6 +40,8 @@ pub struct EstimateArgs {
     /// A starless interval is a span without a valid star frame longer than this, s.
     #[arg(long, default_value_t = SpliceSettings::default().gap_threshold_s)]
     gap_threshold: f64,
+    #[command(flatten)]
+    input: InputArgs,
 }
 
 /// Reads a filter configuration file.
@@ -75,7 +79,13 @@ pub fn run_estimate(args: EstimateArgs) -> anyhow::Result<()> {
     }
     let tuning = tuning(args.filter_config.as_deref())?;
     let bar = spinner("reading telemetry")?;
-    let data = read_telemetry(&args.data)?;
+    let data = read_telemetry(
+        &args.data,
+        &args
+            .input
+            .apply(InputOptions::default())
+            .map_err(anyhow::Error::msg)?,
+    )?;
     bar.set_message(format!("estimating ({})", args.method));
     let run = estimate(&data.gyro, &data.stars, args.method, &tuning)
         .with_context(|| format!("estimating with {}", args.method))?;
@@ -193,7 +203,7 @@ pub struct EvaluateArgs {
 }
 
 pub fn run_evaluate(args: EvaluateArgs) -> anyhow::Result<()> {
-    let data = read_telemetry(&args.data)?;
+    let data = read_telemetry(&args.data, &InputOptions::default())?;
     let Some(truth) = data.truth else {
         bail!(
             "{}: no truth.csv — evaluate compares against simulated truth",
@@ -252,7 +262,7 @@ pub struct PlotArgs {
 }
 
 pub fn run_plot(args: PlotArgs) -> anyhow::Result<()> {
-    let data = read_telemetry(&args.data)?;
+    let data = read_telemetry(&args.data, &InputOptions::default())?;
     let Some(truth) = data.truth else {
         bail!(
             "{}: no truth.csv — plots compare against simulated truth",

@@ -12,7 +12,7 @@ use anyhow::{Context, bail};
 use padstream::formats::csv::read_csv;
 use padstream::launch::{Launch, NodeKind};
 use padstream::offline::ProductRow;
-use padstream::pipeline::{PRODUCT_FILE, load_source, write_summary};
+use padstream::pipeline::{PRODUCT_FILE, load_source_reported, write_summary};
 use padstream_messages::topics::{RunPrefix, remove_run_resources, run_shm_objects};
 use tokio::io::AsyncBufReadExt;
 use tokio::process::Command;
@@ -36,6 +36,8 @@ pub struct Args {
     /// nodes to load their data and connect).
     #[arg(long, default_value_t = 5.0)]
     start_delay: f64,
+    #[command(flatten)]
+    input: padstream::launch::InputArgs,
 }
 
 fn binary(kind: NodeKind) -> &'static str {
@@ -95,7 +97,8 @@ struct Outcome {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let launch = Launch::from_file(&args.launch)?;
+    let mut launch = Launch::from_file(&args.launch)?;
+    launch.input = args.input.apply(launch.input).map_err(anyhow::Error::msg)?;
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.subsec_nanos());
@@ -141,6 +144,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .arg("--consumers")
                 .arg(consumers(node.kind, &nodes).to_string())
                 .args(&node.args)
+                .args(args.input.to_args())
                 .stdout(Stdio::piped())
                 .kill_on_drop(true);
             if let Some(s) = &args.speed {
@@ -290,7 +294,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|o| (o.name.clone(), o.counters.clone().unwrap_or_default()))
             .collect();
         let rows = read_csv::<ProductRow>(&out.join(PRODUCT_FILE))?.records;
-        let (data, _) = load_source(&launch)?;
+        let (data, _, inputs) = load_source_reported(&launch)?;
         // The EKF's own rows for the gap-only comparison: the ekf node computes exactly these.
         let (ekf, _) = padstream::pipeline::run_filter(&launch, &data)?;
         let gaps_path = out.join(padstream::pipeline::GAPS_FILE);
@@ -302,7 +306,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             Vec::new()
         };
-        let summary = write_summary(&out, &launch, &data, &ekf, &rows, &gaps, nodes.into())?;
+        let counts = padstream::pipeline::RunCounts {
+            nodes: nodes.into(),
+            inputs,
+        };
+        let summary = write_summary(&out, &launch, &data, &ekf, &rows, &gaps, &counts)?;
         tracing::info!(summary = %summary.display(), "run summary written");
         if args.latency {
             report_latency(&latency_dir, &out, &nodes_of(&launch))?;

@@ -44,6 +44,8 @@ pub struct Args {
     /// Print only the filter's `[noise]` section on stdout (for --filter-config).
     #[arg(long)]
     emit_filter_config: bool,
+    #[command(flatten)]
+    input_policy: padstream::launch::InputArgs,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -64,7 +66,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Input::Angle => InputKind::Angle,
         Input::Rate => InputKind::Rate,
     });
-    let data = read_gyro(&args.gyro, kind)?;
+    let options = args
+        .input_policy
+        .apply(padstream::formats::validation::InputOptions::default())
+        .map_err(anyhow::Error::msg)?;
+    let data = read_gyro(&args.gyro, kind, &options)?;
     let grid = match args.per_decade {
         Some(n) if n > 0 => TauGrid::PerDecade(n),
         Some(_) => bail!("--per-decade must be at least 1"),

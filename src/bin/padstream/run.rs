@@ -17,10 +17,13 @@ pub struct Args {
     /// Output directory (overrides the launch file's `out`).
     #[arg(long)]
     out: Option<PathBuf>,
+    #[command(flatten)]
+    input: padstream::launch::InputArgs,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let launch = Launch::from_file(&args.launch)?;
+    let mut launch = Launch::from_file(&args.launch)?;
+    launch.input = args.input.apply(launch.input).map_err(anyhow::Error::msg)?;
     let out = run_offline(&launch, args.out.as_deref())?;
     tracing::info!(
         launch = %launch.name,

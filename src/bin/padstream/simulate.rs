@@ -5,7 +5,8 @@ use std::time::Instant;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use padstream::formats::telemetry_dir::write_simulation;
+use padstream::formats::telemetry_dir::{export_telemetry_dir, write_simulation};
+use padstream::formats::telemetry_export::ExportLayout;
 use padstream::scenario::Scenario;
 
 /// Arguments of `padstream simulate`.
@@ -20,6 +21,14 @@ pub struct Args {
     /// Replace the scenario's seed.
     #[arg(long)]
     seed: Option<u64>,
+    /// Replace the scenario's duration, s.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Write gyro.csv and star.csv as mission telemetry (`padstream-telemetry-*/1`: UTC
+    /// ISO-8601 stamps, rates in deg/s, scalar-first body → inertial quaternions,
+    /// cross-boresight/boresight sigma in arcsec) instead of the simulator's own dialect.
+    #[arg(long)]
+    telemetry: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -29,6 +38,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     if let Some(seed) = args.seed {
         scenario.seed = seed;
+    }
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            anyhow::bail!("--duration {d} is not a positive number of seconds");
+        }
+        scenario.duration = d;
     }
     let bar = ProgressBar::new(0).with_style(
         ProgressStyle::with_template("{spinner} simulating {bar:40} {pos}/{len} samples ({eta})")
@@ -41,6 +56,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })
     .with_context(|| format!("simulating scenario `{}`", scenario.name))?;
     bar.finish_and_clear();
+    if args.telemetry {
+        export_telemetry_dir(&args.out, &ExportLayout::SAMPLE)
+            .context("rewriting the files as mission telemetry")?;
+    }
     tracing::info!(
         scenario = %scenario.name,
         seed = scenario.seed,

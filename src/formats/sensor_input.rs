@@ -1,0 +1,639 @@
+//! Sensor files in: gyro and star-tracker records, validated one by one.
+//!
+//! Two dialects are read, told apart by their first line:
+//! - `padstream-gyro/1`, `padstream-star/1`: what `padstream simulate` writes (the body-frame
+//!   increments and wire-convention quaternions of docs/formats.md);
+//! - `padstream-telemetry-gyro/1`, `padstream-telemetry-star/1`: mission telemetry as a
+//!   spacecraft's ground system exports it, whose header declares the time form, time system,
+//!   units, quaternion convention and sigma form; every record is converted on input to the
+//!   library's form (TAI mission time, body-frame angle increments in rad, inertial → body
+//!   quaternions, per-axis sigma in rad).
+//!
+//! Every data line is checked (formats::validation): a bad one is rejected with file, line,
+//! column and reason, and the policy skips it or stops the read.
+
+use std::path::Path;
+
+use nalgebra::Vector3;
+use padstream_messages::{GyroStatus, StarStatus};
+
+use crate::attitude::from_wire;
+use crate::formats::csv::{CsvRecord, FieldError, ReadError};
+use crate::formats::timestamps::{TaiNs, TimeSystem, parse_iso, parse_seconds};
+use crate::formats::validation::{
+    BadKind, Collector, DataLine, Fault, InputOptions, InputReport, Sections, check_order, fields,
+    number, split_sections,
+};
+use crate::telemetry::{GyroSample, StarFrame, StarMeasurement, StarReading};
+use crate::time::{MissionTime, NS_PER_S};
+
+/// First line of a mission-telemetry gyro file.
+pub const TELEMETRY_GYRO_FORMAT: &str = "# padstream-telemetry-gyro/1";
+/// First line of a mission-telemetry star file.
+pub const TELEMETRY_STAR_FORMAT: &str = "# padstream-telemetry-star/1";
+
+/// A telemetry quaternion may be off unit norm by this much and is renormalised: files printed
+/// with 7 or more significant digits pass; a corrupted record (a lost digit, a sign slip in a
+/// component) is off by far more and is rejected.
+pub const TELEMETRY_QUATERNION_TOLERANCE: f64 = 1e-6;
+
+/// The records of one sensor file, their epoch and what the read found.
+#[derive(Debug, Clone)]
+pub struct SensorFile<R> {
+    /// Accepted records, mission time relative to `epoch`.
+    pub records: Vec<R>,
+    /// Mission time 0 of the records, on the TAI scale.
+    pub epoch: TaiNs,
+    /// Counts and the first rejections.
+    pub report: InputReport,
+}
+
+fn read_bytes(path: &Path) -> Result<(Vec<u8>, String), ReadError> {
+    let file = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
+        file: file.clone(),
+        source,
+    })?;
+    Ok((bytes, file))
+}
+
+fn header_err(file: &str, line: usize, reason: String) -> ReadError {
+    ReadError::Format {
+        file: file.to_string(),
+        line,
+        column: None,
+        reason,
+    }
+}
+
+/// Reads a gyro file of either dialect.
+pub fn read_gyro_input(
+    path: &Path,
+    options: &InputOptions,
+) -> Result<SensorFile<GyroSample>, ReadError> {
+    let (bytes, file) = read_bytes(path)?;
+    parse_gyro_input(&bytes, &file, options)
+}
+
+/// Reads a star file of either dialect, its times relative to the run's `epoch`.
+pub fn read_star_input(
+    path: &Path,
+    options: &InputOptions,
+    epoch: TaiNs,
+) -> Result<SensorFile<StarFrame>, ReadError> {
+    let (bytes, file) = read_bytes(path)?;
+    parse_star_input(&bytes, &file, options, epoch)
+}
+
+/// Mission time 0 of a gyro file: its declared epoch or, for an ISO-stamped telemetry file
+/// that declares none, midnight TAI of its first accepted sample.
+pub fn gyro_epoch(path: &Path, options: &InputOptions) -> Result<TaiNs, ReadError> {
+    let (bytes, file) = read_bytes(path)?;
+    if bytes.starts_with(TELEMETRY_GYRO_FORMAT.as_bytes()) {
+        let s = split_sections(&bytes, &file, TELEMETRY_GYRO_FORMAT)?;
+        if let Some(epoch) = clock(&s, &file)?.epoch {
+            return Ok(epoch);
+        }
+        return Ok(telemetry_gyro(&s, &file, options)?.epoch);
+    }
+    let s = split_sections(&bytes, &file, &format!("# {}", GyroSample::FORMAT))?;
+    internal_epoch(&s, &file)
+}
+
+/// Parses the bytes of a gyro file of either dialect; `file` names it in messages.
+pub fn parse_gyro_input(
+    bytes: &[u8],
+    file: &str,
+    options: &InputOptions,
+) -> Result<SensorFile<GyroSample>, ReadError> {
+    if bytes.starts_with(TELEMETRY_GYRO_FORMAT.as_bytes()) {
+        let s = split_sections(bytes, file, TELEMETRY_GYRO_FORMAT)?;
+        return telemetry_gyro(&s, file, options);
+    }
+    let s = split_sections(bytes, file, &format!("# {}", GyroSample::FORMAT))?;
+    let epoch = internal_epoch(&s, file)?;
+    let mut c = Collector::new(file, options.on_bad_record);
+    let mut records: Vec<GyroSample> = Vec::new();
+    for l in internal_lines::<GyroSample>(&s, file)? {
+        c.record();
+        let g = internal_record::<GyroSample>(l).and_then(|g| {
+            check_order(g.time.ns(), records.last().map(|p| p.time.ns()), "time_ns")?;
+            check_rate(&g, options.max_rate_rad_s, "dtheta_x_rad")?;
+            Ok(g)
+        });
+        match g {
+            Ok(g) => {
+                c.accept();
+                records.push(g);
+            }
+            Err(f) => c.reject(l.line, f)?,
+        }
+    }
+    Ok(SensorFile {
+        records,
+        epoch,
+        report: c.finish(),
+    })
+}
+
+/// Parses the bytes of a star file of either dialect, times relative to `epoch`.
+pub fn parse_star_input(
+    bytes: &[u8],
+    file: &str,
+    options: &InputOptions,
+    epoch: TaiNs,
+) -> Result<SensorFile<StarFrame>, ReadError> {
+    if bytes.starts_with(TELEMETRY_STAR_FORMAT.as_bytes()) {
+        let s = split_sections(bytes, file, TELEMETRY_STAR_FORMAT)?;
+        return telemetry_star(&s, file, options, epoch);
+    }
+    let s = split_sections(bytes, file, &format!("# {}", StarFrame::FORMAT))?;
+    let own = internal_epoch(&s, file)?;
+    let shift = own.0 - epoch.0;
+    let mut c = Collector::new(file, options.on_bad_record);
+    let mut records: Vec<StarFrame> = Vec::new();
+    for l in internal_lines::<StarFrame>(&s, file)? {
+        c.record();
+        let f = internal_record::<StarFrame>(l).and_then(|mut f| {
+            f.time = shift_time(f.time.ns(), shift, "time_ns")?;
+            check_order(f.time.ns(), records.last().map(|p| p.time.ns()), "time_ns")?;
+            Ok(f)
+        });
+        match f {
+            Ok(f) => {
+                c.accept();
+                records.push(f);
+            }
+            Err(f) => c.reject(l.line, f)?,
+        }
+    }
+    Ok(SensorFile {
+        records,
+        epoch,
+        report: c.finish(),
+    })
+}
+
+fn shift_time(t: i64, shift: i64, column: &str) -> Result<MissionTime, Fault> {
+    t.checked_add(shift)
+        .map(MissionTime)
+        .ok_or_else(|| Fault::at(column, BadKind::Time, "time out of range"))
+}
+
+/// The `epoch` header of a simulator file (TAI).
+fn internal_epoch(s: &Sections<'_>, file: &str) -> Result<TaiNs, ReadError> {
+    let label = s.meta("epoch").ok_or_else(|| {
+        header_err(
+            file,
+            s.columns_line,
+            "missing header: no `# epoch = …` line".into(),
+        )
+    })?;
+    parse_iso(label, TimeSystem::Tai)
+        .map_err(|e| header_err(file, s.columns_line, format!("header `epoch`: {e}")))
+}
+
+fn internal_lines<'a, R: CsvRecord>(
+    s: &'a Sections<'a>,
+    file: &str,
+) -> Result<&'a [DataLine<'a>], ReadError> {
+    let expected = R::COLUMNS.join(",");
+    if s.columns != expected {
+        return Err(header_err(
+            file,
+            s.columns_line,
+            format!(
+                "missing header: expected the column line `{expected}`, found `{}`",
+                s.columns
+            ),
+        ));
+    }
+    Ok(&s.data)
+}
+
+fn internal_record<R: CsvRecord>(l: &DataLine<'_>) -> Result<R, Fault> {
+    let f = fields(l, R::COLUMNS.len())?;
+    R::parse_fields(&f).map_err(|e: FieldError| Fault {
+        column: Some(R::COLUMNS[e.column].to_string()),
+        kind: e.kind,
+        reason: e.reason,
+    })
+}
+
+/// Rejects a sample whose rate about any axis is above `max` rad/s.
+fn check_rate(g: &GyroSample, max: f64, column: &str) -> Result<(), Fault> {
+    let dt = g.interval_ns as f64 * 1e-9;
+    let rate = g.angle_increment_rad.abs().max() / dt;
+    if rate > max {
+        return Err(Fault::at(
+            column,
+            BadKind::AbsurdRate,
+            format!("rate {rate:.4e} rad/s is above the limit of {max:e} rad/s"),
+        ));
+    }
+    Ok(())
+}
+
+/// A header declaration: `key = value` with the value one of `allowed`.
+fn declared<'a>(
+    s: &'a Sections<'_>,
+    file: &str,
+    key: &str,
+    allowed: &[&str],
+) -> Result<&'a str, ReadError> {
+    let v = s.meta(key).ok_or_else(|| {
+        header_err(
+            file,
+            s.columns_line,
+            format!(
+                "missing header: no `# {key} = …` declaration ({})",
+                allowed.join(" | ")
+            ),
+        )
+    })?;
+    if !allowed.contains(&v) {
+        return Err(header_err(
+            file,
+            s.columns_line,
+            format!(
+                "header `{key}`: `{v}` is not one of {}",
+                allowed.join(" | ")
+            ),
+        ));
+    }
+    Ok(v)
+}
+
+/// How a telemetry file stamps its records.
+#[derive(Debug, Clone, Copy)]
+struct Clock {
+    system: TimeSystem,
+    iso: bool,
+    /// The declared epoch, if any (required for seconds).
+    epoch: Option<TaiNs>,
+}
+
+fn clock(s: &Sections<'_>, file: &str) -> Result<Clock, ReadError> {
+    let system: TimeSystem = declared(s, file, "time_system", &["TAI", "UTC"])?
+        .parse()
+        .map_err(|e: String| header_err(file, s.columns_line, e))?;
+    let iso = declared(s, file, "time", &["iso8601", "seconds"])? == "iso8601";
+    let epoch = match s.meta("epoch") {
+        Some(label) => Some(
+            parse_iso(label, system)
+                .map_err(|e| header_err(file, s.columns_line, format!("header `epoch`: {e}")))?,
+        ),
+        None if !iso => {
+            return Err(header_err(
+                file,
+                s.columns_line,
+                "missing header: `time = seconds` needs `# epoch = YYYY-MM-DDTHH:MM:SS`".into(),
+            ));
+        }
+        None => None,
+    };
+    Ok(Clock { system, iso, epoch })
+}
+
+impl Clock {
+    /// The TAI instant of a time field.
+    fn read(&self, text: &str) -> Result<TaiNs, Fault> {
+        let bad = |e: crate::formats::timestamps::TimeError| {
+            Fault::at("time", BadKind::Time, e.to_string())
+        };
+        if self.iso {
+            parse_iso(text, self.system).map_err(bad)
+        } else {
+            let ns = parse_seconds(text).map_err(bad)?;
+            let epoch = self.epoch.unwrap_or(TaiNs(0));
+            epoch
+                .0
+                .checked_add(ns)
+                .map(TaiNs)
+                .ok_or_else(|| Fault::at("time", BadKind::Time, "time out of range"))
+        }
+    }
+}
+
+/// Midnight (TAI) of the day of `t`: the epoch of an ISO-stamped file that declares none.
+fn midnight(t: TaiNs) -> TaiNs {
+    const DAY: i64 = 86_400 * NS_PER_S;
+    TaiNs(t.0.div_euclid(DAY) * DAY)
+}
+
+fn unit_scale(unit: &str) -> f64 {
+    let arcsec = std::f64::consts::PI / (180.0 * 3600.0);
+    match unit.split('/').next().unwrap_or("") {
+        "deg" => std::f64::consts::PI / 180.0,
+        "arcsec" => arcsec,
+        _ => 1.0,
+    }
+}
+
+/// What a telemetry gyro file's three data columns hold.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum GyroMeasurement {
+    /// Angle increment over the record's interval.
+    Increment,
+    /// Mean rate over the record's interval.
+    Rate,
+    /// Accumulated angle readout: a sample is the difference of two consecutive readouts.
+    Angle,
+}
+
+fn status_of(text: &str) -> Result<GyroStatus, Fault> {
+    text.parse::<GyroStatus>()
+        .map_err(|e| Fault::at("status", BadKind::Status, e.to_string()))
+}
+
+fn telemetry_gyro(
+    s: &Sections<'_>,
+    file: &str,
+    options: &InputOptions,
+) -> Result<SensorFile<GyroSample>, ReadError> {
+    let clock = clock(s, file)?;
+    let measurement = match declared(s, file, "measurement", &["increment", "rate", "angle"])? {
+        "increment" => GyroMeasurement::Increment,
+        "rate" => GyroMeasurement::Rate,
+        _ => GyroMeasurement::Angle,
+    };
+    let units: &[&str] = if measurement == GyroMeasurement::Rate {
+        &["rad/s", "deg/s", "arcsec/s"]
+    } else {
+        &["rad", "deg", "arcsec"]
+    };
+    let scale = unit_scale(declared(s, file, "unit", units)?);
+    let period_text = s.meta("period").ok_or_else(|| {
+        header_err(
+            file,
+            s.columns_line,
+            "missing header: no `# period = …` declaration (the sample period, s)".into(),
+        )
+    })?;
+    let period_ns = parse_seconds(period_text)
+        .ok()
+        .filter(|&p| p > 0)
+        .ok_or_else(|| {
+            header_err(
+                file,
+                s.columns_line,
+                format!("header `period`: `{period_text}` is not a positive number of seconds"),
+            )
+        })?;
+    // An increment or a rate covers [t, t + period] or [t − period, t]; a readout is a point.
+    let start_tagged = match measurement {
+        GyroMeasurement::Angle => true,
+        _ => declared(s, file, "time_tag", &["start", "end"])? == "start",
+    };
+    let with_status = match s.columns {
+        "time,x,y,z" => false,
+        "time,x,y,z,status" => true,
+        other => {
+            return Err(header_err(
+                file,
+                s.columns_line,
+                format!(
+                    "missing header: expected the column line `time,x,y,z` or \
+                     `time,x,y,z,status`, found `{other}`"
+                ),
+            ));
+        }
+    };
+    let width = if with_status { 5 } else { 4 };
+    let mut c = Collector::new(file, options.on_bad_record);
+    // Absolute (TAI) samples first: the epoch may come from the first accepted record.
+    let mut samples: Vec<GyroSample> = Vec::new();
+    let mut last_time: Option<i64> = None;
+    let mut last_readout: Option<(i64, Vector3<f64>, GyroStatus)> = None;
+    for l in &s.data {
+        c.record();
+        let parsed = (|| -> Result<Option<GyroSample>, Fault> {
+            let f = fields(l, width)?;
+            let t = clock.read(f[0])?.0;
+            let v =
+                Vector3::new(number(f[1], "x")?, number(f[2], "y")?, number(f[3], "z")?) * scale;
+            let status = if with_status {
+                status_of(f[4])?
+            } else {
+                GyroStatus::Valid
+            };
+            check_order(t, last_time, "time")?;
+            let sample = match measurement {
+                GyroMeasurement::Angle => {
+                    let Some((t0, v0, s0)) = last_readout else {
+                        last_readout = Some((t, v, status));
+                        last_time = Some(t);
+                        return Ok(None);
+                    };
+                    let worst = if s0 == GyroStatus::Valid { status } else { s0 };
+                    GyroSample {
+                        time: MissionTime(t0),
+                        seq: 0,
+                        interval_ns: t - t0,
+                        angle_increment_rad: v - v0,
+                        status: worst,
+                    }
+                }
+                GyroMeasurement::Increment | GyroMeasurement::Rate => {
+                    let dtheta = if measurement == GyroMeasurement::Rate {
+                        v * (period_ns as f64 * 1e-9)
+                    } else {
+                        v
+                    };
+                    GyroSample {
+                        time: MissionTime(if start_tagged { t } else { t - period_ns }),
+                        seq: 0,
+                        interval_ns: period_ns,
+                        angle_increment_rad: dtheta,
+                        status,
+                    }
+                }
+            };
+            check_rate(&sample, options.max_rate_rad_s, "x")?;
+            last_time = Some(t);
+            if measurement == GyroMeasurement::Angle {
+                last_readout = Some((t, v, status));
+            }
+            Ok(Some(sample))
+        })();
+        match parsed {
+            Ok(Some(g)) => {
+                c.accept();
+                samples.push(g);
+            }
+            // The first readout of an angle file only starts the first interval.
+            Ok(None) => c.accept(),
+            Err(f) => c.reject(l.line, f)?,
+        }
+    }
+    let epoch = clock
+        .epoch
+        .or_else(|| samples.first().map(|g| midnight(TaiNs(g.time.ns()))))
+        .unwrap_or(TaiNs(0));
+    let first = samples.first().map_or(0, |g| g.time.ns());
+    for g in &mut samples {
+        // A sample's seq counts periods from the first: a lost or rejected sample leaves a hole.
+        let k = (g.time.ns() - first + period_ns / 2) / period_ns;
+        g.seq = u64::try_from(k).unwrap_or(0);
+        g.time = MissionTime(g.time.ns() - epoch.0);
+    }
+    Ok(SensorFile {
+        records: samples,
+        epoch,
+        report: c.finish(),
+    })
+}
+
+/// The quaternion columns and their order for a declaration.
+fn quaternion_columns(scalar_first: bool) -> &'static str {
+    if scalar_first {
+        "qs,qx,qy,qz"
+    } else {
+        "qx,qy,qz,qs"
+    }
+}
+
+fn telemetry_star(
+    s: &Sections<'_>,
+    file: &str,
+    options: &InputOptions,
+    run_epoch: TaiNs,
+) -> Result<SensorFile<StarFrame>, ReadError> {
+    let clock = clock(s, file)?;
+    let scalar_first =
+        declared(s, file, "quaternion", &["scalar_last", "scalar_first"])? == "scalar_first";
+    let body_to_inertial = declared(
+        s,
+        file,
+        "rotation",
+        &["inertial_to_body", "body_to_inertial"],
+    )? == "body_to_inertial";
+    let per_axis = declared(s, file, "sigma", &["per_axis", "cross_boresight"])? == "per_axis";
+    let sigma_scale = unit_scale(declared(s, file, "sigma_unit", &["rad", "arcsec"])?);
+    let sigma_columns: &[&str] = if per_axis {
+        &["sigma_x", "sigma_y", "sigma_z"]
+    } else {
+        &["sigma_cross", "sigma_boresight"]
+    };
+    let base = format!(
+        "time,{},{}",
+        quaternion_columns(scalar_first),
+        sigma_columns.join(",")
+    );
+    let with_status = if s.columns == base {
+        false
+    } else if s.columns == format!("{base},status") {
+        true
+    } else {
+        return Err(header_err(
+            file,
+            s.columns_line,
+            format!(
+                "missing header: the declarations give the column line `{base}` or \
+                 `{base},status`, found `{}`",
+                s.columns
+            ),
+        ));
+    };
+    let width = 5 + sigma_columns.len() + usize::from(with_status);
+    let q_names: Vec<&str> = quaternion_columns(scalar_first).split(',').collect();
+    let mut c = Collector::new(file, options.on_bad_record);
+    let mut frames: Vec<StarFrame> = Vec::new();
+    let mut last_time: Option<i64> = None;
+    for l in &s.data {
+        c.record();
+        let parsed = (|| -> Result<StarFrame, Fault> {
+            let f = fields(l, width)?;
+            let t = clock.read(f[0])?.0 - run_epoch.0;
+            let status = if with_status {
+                f[width - 1]
+                    .parse::<StarStatus>()
+                    .map_err(|e| Fault::at("status", BadKind::Status, e.to_string()))?
+            } else {
+                StarStatus::Valid
+            };
+            let values = &f[1..5 + sigma_columns.len()];
+            let reading = if status.is_valid() {
+                let mut q = [0.0; 4];
+                for (i, v) in q.iter_mut().enumerate() {
+                    *v = number(values[i], q_names[i])?;
+                }
+                // To scalar-last, inertial → body (the wire convention).
+                let mut xyzw = if scalar_first {
+                    [q[1], q[2], q[3], q[0]]
+                } else {
+                    q
+                };
+                if body_to_inertial {
+                    xyzw = [-xyzw[0], -xyzw[1], -xyzw[2], xyzw[3]];
+                }
+                let attitude = from_wire(xyzw, TELEMETRY_QUATERNION_TOLERANCE).map_err(|e| {
+                    let kind = if xyzw.iter().all(|v| v.is_finite()) {
+                        BadKind::NonUnitQuaternion
+                    } else {
+                        BadKind::NotFinite
+                    };
+                    Fault::at(q_names[0], kind, e.to_string())
+                })?;
+                let mut sigma = Vec::with_capacity(3);
+                for (i, name) in sigma_columns.iter().enumerate() {
+                    let v = number(values[4 + i], name)?;
+                    if v <= 0.0 {
+                        return Err(Fault::at(
+                            name,
+                            BadKind::Sigma,
+                            format!("sigma `{}` is not positive", values[4 + i]),
+                        ));
+                    }
+                    sigma.push(v * sigma_scale);
+                }
+                let sigma_rad = if per_axis {
+                    Vector3::new(sigma[0], sigma[1], sigma[2])
+                } else {
+                    // The boresight is body z (docs/formats.md).
+                    Vector3::new(sigma[0], sigma[0], sigma[1])
+                };
+                StarReading::Valid(StarMeasurement {
+                    attitude,
+                    sigma_rad,
+                })
+            } else {
+                if let Some(i) = values.iter().position(|v| !v.is_empty()) {
+                    let name = q_names
+                        .get(i)
+                        .copied()
+                        .or_else(|| sigma_columns.get(i - 4).copied())
+                        .unwrap_or("status");
+                    return Err(Fault::at(
+                        name,
+                        BadKind::Status,
+                        format!("a `{status}` frame carries no value"),
+                    ));
+                }
+                StarReading::Blind(status)
+            };
+            check_order(t, last_time, "time")?;
+            last_time = Some(t);
+            Ok(StarFrame {
+                time: MissionTime(t),
+                seq: 0,
+                reading,
+            })
+        })();
+        match parsed {
+            Ok(f) => {
+                c.accept();
+                frames.push(f);
+            }
+            Err(f) => c.reject(l.line, f)?,
+        }
+    }
+    for (i, f) in frames.iter_mut().enumerate() {
+        f.seq = i as u64;
+    }
+    Ok(SensorFile {
+        records: frames,
+        epoch: run_epoch,
+        report: c.finish(),
+    })
+}
