@@ -15,7 +15,7 @@ use crate::formats::csv::FileMeta;
 use crate::formats::sensor_input::gyro_epoch;
 use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry_files, write_product};
 use crate::formats::timestamps::epoch_label;
-use crate::formats::validation::InputReport;
+use crate::formats::validation::{FilesOwned, InputOptions, InputReport};
 use crate::gap_detector::{GapDetector, GapSettings};
 use crate::launch::{Launch, Source};
 use crate::metrics::{Metrics, in_gaps, metrics};
@@ -131,7 +131,13 @@ pub fn load_source_reported(
 pub fn source_epoch(launch: &Launch) -> Result<String, RunError> {
     match &launch.source {
         Source::Scenario(path) => Ok(Scenario::from_file(path)?.epoch),
-        Source::Files(paths) => Ok(epoch_label(gyro_epoch(&paths.gyro, &launch.input)?)),
+        Source::Files(paths) => {
+            let quiet = InputOptions {
+                owned: FilesOwned::Nothing,
+                ..launch.input
+            };
+            Ok(epoch_label(gyro_epoch(&paths.gyro, &quiet)?))
+        }
     }
 }
 

@@ -110,9 +110,9 @@ pub fn parse_gyro_input(
         let s = split_sections(bytes, file, TELEMETRY_GYRO_FORMAT)?;
         return telemetry_gyro(&s, file, options);
     }
-    let s = split_sections(bytes, file, &format!("# {}", GyroSample::FORMAT))?;
+    let s = split_internal(bytes, file, GyroSample::FORMAT, TELEMETRY_GYRO_FORMAT)?;
     let epoch = internal_epoch(&s, file)?;
-    let mut c = Collector::new(file, options.on_bad_record);
+    let mut c = Collector::new(file, options.on_bad_record, options.owned.gyro());
     let mut records: Vec<GyroSample> = Vec::new();
     for l in internal_lines::<GyroSample>(&s, file)? {
         c.record();
@@ -147,10 +147,10 @@ pub fn parse_star_input(
         let s = split_sections(bytes, file, TELEMETRY_STAR_FORMAT)?;
         return telemetry_star(&s, file, options, epoch);
     }
-    let s = split_sections(bytes, file, &format!("# {}", StarFrame::FORMAT))?;
+    let s = split_internal(bytes, file, StarFrame::FORMAT, TELEMETRY_STAR_FORMAT)?;
     let own = internal_epoch(&s, file)?;
     let shift = own.0 - epoch.0;
-    let mut c = Collector::new(file, options.on_bad_record);
+    let mut c = Collector::new(file, options.on_bad_record, options.owned.star());
     let mut records: Vec<StarFrame> = Vec::new();
     for l in internal_lines::<StarFrame>(&s, file)? {
         c.record();
@@ -171,6 +171,29 @@ pub fn parse_star_input(
         records,
         epoch,
         report: c.finish(),
+    })
+}
+
+/// The sections of a simulator-dialect file; a file of neither dialect is told both names.
+fn split_internal<'a>(
+    bytes: &'a [u8],
+    file: &str,
+    format: &str,
+    telemetry: &str,
+) -> Result<Sections<'a>, ReadError> {
+    let line = format!("# {format}");
+    split_sections(bytes, file, &line).map_err(|e| match e {
+        ReadError::Format {
+            line: 1, reason, ..
+        } if reason.starts_with("missing header") => header_err(
+            file,
+            1,
+            reason.replace(
+                &format!("expected `{line}`"),
+                &format!("expected `{telemetry}` or `{line}`"),
+            ),
+        ),
+        other => other,
     })
 }
 
@@ -400,7 +423,7 @@ fn telemetry_gyro(
         }
     };
     let width = if with_status { 5 } else { 4 };
-    let mut c = Collector::new(file, options.on_bad_record);
+    let mut c = Collector::new(file, options.on_bad_record, options.owned.gyro());
     // Absolute (TAI) samples first: the epoch may come from the first accepted record.
     let mut samples: Vec<GyroSample> = Vec::new();
     let mut last_time: Option<i64> = None;
@@ -537,7 +560,7 @@ fn telemetry_star(
     };
     let width = 5 + sigma_columns.len() + usize::from(with_status);
     let q_names: Vec<&str> = quaternion_columns(scalar_first).split(',').collect();
-    let mut c = Collector::new(file, options.on_bad_record);
+    let mut c = Collector::new(file, options.on_bad_record, options.owned.star());
     let mut frames: Vec<StarFrame> = Vec::new();
     let mut last_time: Option<i64> = None;
     for l in &s.data {

@@ -48,6 +48,34 @@ impl std::str::FromStr for OnBadRecord {
 /// a corrupted increment (a bit flip in the exponent, a unit slip of 1000) gives.
 pub const DEFAULT_MAX_RATE_RAD_S: f64 = 1.0;
 
+/// Which files a reader answers for. Each node of a run reads what it needs, but only the
+/// replay of a file enforces the policy on it and logs its bad records; a file the reader does
+/// not own is read with `skip` and quietly (its rejections are still counted in the report).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FilesOwned {
+    /// Gyro and star files.
+    #[default]
+    All,
+    /// The gyro file only.
+    Gyro,
+    /// The star file only.
+    Star,
+    /// Neither (the reports still count and keep them).
+    Nothing,
+}
+
+impl FilesOwned {
+    /// Whether the gyro file's rejections are logged.
+    pub fn gyro(self) -> bool {
+        matches!(self, FilesOwned::All | FilesOwned::Gyro)
+    }
+
+    /// Whether the star file's rejections are logged.
+    pub fn star(self) -> bool {
+        matches!(self, FilesOwned::All | FilesOwned::Star)
+    }
+}
+
 /// How sensor files are read.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct InputOptions {
@@ -55,6 +83,8 @@ pub struct InputOptions {
     pub on_bad_record: OnBadRecord,
     /// A gyro sample whose rate about any axis exceeds this (rad/s) is rejected.
     pub max_rate_rad_s: f64,
+    /// Which files this reader enforces the policy on and logs rejections of.
+    pub owned: FilesOwned,
 }
 
 impl Default for InputOptions {
@@ -62,6 +92,7 @@ impl Default for InputOptions {
         InputOptions {
             on_bad_record: OnBadRecord::Skip,
             max_rate_rad_s: DEFAULT_MAX_RATE_RAD_S,
+            owned: FilesOwned::All,
         }
     }
 }
@@ -218,14 +249,17 @@ impl fmt::Display for InputReport {
 #[derive(Debug)]
 pub struct Collector {
     policy: OnBadRecord,
+    log: bool,
     report: InputReport,
 }
 
 impl Collector {
-    /// A collector for `file`.
-    pub fn new(file: &str, policy: OnBadRecord) -> Collector {
+    /// A collector for `file`; `owned`: the reader answers for the file (see [`FilesOwned`]):
+    /// the policy applies and each listed rejection is logged as it is found.
+    pub fn new(file: &str, policy: OnBadRecord, owned: bool) -> Collector {
         Collector {
-            policy,
+            policy: if owned { policy } else { OnBadRecord::Skip },
+            log: owned,
             report: InputReport::new(file),
         }
     }
@@ -259,7 +293,9 @@ impl Collector {
         self.report.rejected += 1;
         *self.report.by_kind.entry(bad.kind.name()).or_default() += 1;
         if self.report.first.len() < REPORTED_RECORDS {
-            tracing::warn!("rejected {}", format_bad(&self.report.file, &bad));
+            if self.log {
+                tracing::warn!("rejected {}", format_bad(&self.report.file, &bad));
+            }
             self.report.first.push(bad);
         }
         Ok(())
@@ -267,7 +303,7 @@ impl Collector {
 
     /// The report.
     pub fn finish(self) -> InputReport {
-        if self.report.rejected > REPORTED_RECORDS as u64 {
+        if self.log && self.report.rejected > REPORTED_RECORDS as u64 {
             tracing::warn!(
                 "{}: {} more rejected records not listed",
                 self.report.file,
@@ -494,7 +530,7 @@ mod tests {
 
     #[test]
     fn the_policy_decides_skip_or_stop() {
-        let mut c = Collector::new("f.csv", OnBadRecord::Skip);
+        let mut c = Collector::new("f.csv", OnBadRecord::Skip, false);
         for line in 1..=25 {
             c.record();
             c.reject(
@@ -511,7 +547,7 @@ mod tests {
             r.describe(&r.first[2]),
             "f.csv:3: column `x`: `NaN` is not finite"
         );
-        let mut c = Collector::new("f.csv", OnBadRecord::Fail);
+        let mut c = Collector::new("f.csv", OnBadRecord::Fail, true);
         let e = c
             .reject(
                 7,

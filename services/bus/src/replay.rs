@@ -218,7 +218,12 @@ pub fn replay_node<T: Replayed>(
 ) -> Result<(), String> {
     use clap::Parser;
     let cli = ReplayCli::parse();
-    let launch = cli.node.load_launch()?;
+    let mut launch = cli.node.load_launch()?;
+    // Each replay reports the bad records of its own file only.
+    launch.input.owned = match stream {
+        Stream::Gyro => padstream::formats::validation::FilesOwned::Gyro,
+        _ => padstream::formats::validation::FilesOwned::Star,
+    };
     let speed = args::speed(cli.node.speed.as_deref(), launch.speed)?;
     let prefix = RunPrefix::new(&cli.node.prefix).map_err(|e| e.to_string())?;
     let bus = Bus::join(&prefix, name).map_err(|e| e.to_string())?;

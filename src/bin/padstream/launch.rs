@@ -294,7 +294,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|o| (o.name.clone(), o.counters.clone().unwrap_or_default()))
             .collect();
         let rows = read_csv::<ProductRow>(&out.join(PRODUCT_FILE))?.records;
-        let (data, _, inputs) = load_source_reported(&launch)?;
+        // The replays logged their files' rejections; here they are only summed up.
+        let mut quiet = launch.clone();
+        quiet.input.owned = padstream::formats::validation::FilesOwned::Nothing;
+        let (data, _, inputs) = load_source_reported(&quiet)?;
+        for report in inputs.iter().filter(|r| r.rejected > 0) {
+            tracing::warn!("{report} (listed in summary.json)");
+        }
         // The EKF's own rows for the gap-only comparison: the ekf node computes exactly these.
         let (ekf, _) = padstream::pipeline::run_filter(&launch, &data)?;
         let gaps_path = out.join(padstream::pipeline::GAPS_FILE);
