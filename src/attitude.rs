@@ -75,9 +75,11 @@ pub fn elementary(axis: Axis, angle_rad: f64) -> Quat {
 }
 
 /// Propagates an attitude over one gyro interval with the body-frame angle increment
-/// `dtheta = ω Δt` (rad): `q_{k+1} = rotq(dtheta) ⊗ q_k` (algorithms.md §1).
+/// `dtheta = ω Δt` (rad): `q_{k+1} = rotq(dtheta) ⊗ q_k` (algorithms.md §1). The product is
+/// renormalised: products of unit quaternions drift off unit norm by round-off (3e-14 over ten
+/// minutes of 10 Hz steps was seen), and the product files promise unit quaternions.
 pub fn propagate(q: &Quat, dtheta: &Vector3<f64>) -> Quat {
-    q * rotq(dtheta)
+    UnitQuaternion::new_normalize((q * rotq(dtheta)).into_inner())
 }
 
 /// The body-frame attitude error of `q_est` relative to `q_true`: the rotation vector (rad) of

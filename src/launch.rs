@@ -243,6 +243,35 @@ impl Default for SpliceConfig {
     }
 }
 
+/// What the product says of itself (`[product]`): the AEM's `OBJECT_NAME` and `OBJECT_ID`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProductConfig {
+    /// `OBJECT_NAME` (default `ICESAT`, the simulator's spacecraft).
+    #[serde(default = "default_object_name")]
+    pub object_name: String,
+    /// `OBJECT_ID`, the international designator (default `2003-002A`, ICESat's).
+    #[serde(default = "default_object_id")]
+    pub object_id: String,
+}
+
+fn default_object_name() -> String {
+    "ICESAT".to_string()
+}
+
+fn default_object_id() -> String {
+    "2003-002A".to_string()
+}
+
+impl Default for ProductConfig {
+    fn default() -> Self {
+        ProductConfig {
+            object_name: default_object_name(),
+            object_id: default_object_id(),
+        }
+    }
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(untagged)]
 enum RawSpeed {
@@ -263,6 +292,8 @@ struct RawLaunch {
     gaps: RawGaps,
     #[serde(default)]
     splice: RawSplice,
+    #[serde(default)]
+    product: ProductConfig,
     #[serde(default)]
     node: Vec<NodeSpec>,
 }
@@ -288,6 +319,8 @@ pub struct Launch {
     pub states: u8,
     /// Gap detection and splicing.
     pub splice: SpliceConfig,
+    /// The product's object names.
+    pub product: ProductConfig,
     /// The nodes.
     pub nodes: Vec<NodeSpec>,
     /// The launch file.
@@ -444,6 +477,7 @@ impl Launch {
             input,
             states,
             splice,
+            product: raw.product,
             nodes: raw.node,
             file: path.to_path_buf(),
         })

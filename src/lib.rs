@@ -24,6 +24,7 @@ pub mod noise;
 pub mod offline;
 pub mod pipeline;
 pub mod plot;
+pub mod product_files;
 pub mod product_stream;
 pub mod scenario;
 pub mod sim;

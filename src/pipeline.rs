@@ -13,7 +13,7 @@ use serde_json::json;
 use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
 use crate::formats::csv::FileMeta;
 use crate::formats::sensor_input::gyro_epoch;
-use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry_files, write_product};
+use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry_files};
 use crate::formats::timestamps::epoch_label;
 use crate::formats::validation::{FilesOwned, InputOptions, InputReport};
 use crate::gap_detector::{GapDetector, GapSettings};
@@ -254,17 +254,6 @@ pub fn product_meta(launch: &Launch, epoch: &str) -> FileMeta {
     }
 }
 
-/// Writes a run's product file.
-pub fn write_run_product(
-    path: &Path,
-    launch: &Launch,
-    epoch: &str,
-    rows: &[ProductRow],
-) -> Result<usize, RunError> {
-    write_product(path, rows, &product_meta(launch, epoch))?;
-    Ok(rows.len())
-}
-
 /// The EKF rows of a run that does not splice.
 pub fn ekf_rows(estimates: &[Estimate]) -> Vec<ProductRow> {
     estimates
@@ -464,12 +453,10 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
             gaps: Vec::new(),
         }
     };
-    std::fs::create_dir_all(&out).map_err(|source| RunError::Summary {
-        path: out.clone(),
-        source,
-    })?;
     let product = out.join(PRODUCT_FILE);
-    let written = write_run_product(&product, launch, &epoch, &rows)?;
+    let mut files = crate::product_files::ProductFiles::create(&out, launch, &epoch)?;
+    files.push(&rows)?;
+    let written = files.finish()?;
     let nodes = json!({
         "ekf": {
             "received": counters.received,

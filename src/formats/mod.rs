@@ -4,6 +4,7 @@
 //! format name and `key = value` metadata, one column-name line whose names carry their units,
 //! then one record per line. The same files are what real telemetry will be read from.
 
+pub mod aem;
 pub mod csv;
 pub mod sensor_input;
 pub mod telemetry_dir;

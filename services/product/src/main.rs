@@ -1,6 +1,7 @@
 //! `padstream-product`: the sink. Subscribes to `<prefix>/attitude/ekf` and its end, validates
-//! every estimate, and writes the product file (`product.csv`, the same writer as
-//! `padstream run --offline`) to the run's output directory.
+//! every estimate, and writes the product files (`product.csv` and the CCSDS AEM `product.aem`,
+//! the same writer as `padstream run --offline`) to the run's output directory as rows are
+//! released.
 
 use std::time::{Duration, Instant, SystemTime};
 
@@ -9,7 +10,8 @@ use std::collections::HashMap;
 
 use anyhow::Context;
 use padstream::offline::ProductRow;
-use padstream::pipeline::{GAPS_FILE, PRODUCT_FILE, source_epoch, write_run_product};
+use padstream::pipeline::{GAPS_FILE, source_epoch};
+use padstream::product_files::ProductFiles;
 use padstream::product_stream::{ProductAssembler, SegmentBuilder};
 use padstream::time::MissionTime;
 use padstream::wire::estimate_from_wire;
@@ -71,6 +73,11 @@ fn main() -> anyhow::Result<()> {
         assembler.on_release_all();
     }
     let mut counters = NodeCounters::default();
+    let out = cli.node.out.clone().unwrap_or_else(|| launch.out.clone());
+    // The epoch label of the source, as the offline run writes it.
+    let epoch = source_epoch(&launch)?;
+    // Rows are written as they are released: CSV and AEM from the stream.
+    let mut files = ProductFiles::create(&out, &launch, &epoch)?;
     let mut rows: Vec<ProductRow> = Vec::new();
     let mut last = None;
     let (mut ekf_done, mut gaps_done, mut chunks_done) = (false, sp.is_none(), sp.is_none());
@@ -184,7 +191,9 @@ fn main() -> anyhow::Result<()> {
         if finished {
             assembler.finish();
         }
+        rows.clear();
         assembler.drain(&mut rows);
+        files.push(&rows)?;
         if let Some(t) = rows.last().map(|r| r.estimate.time.ns()) {
             progress.report(t);
             for (gap, u) in &until {
@@ -205,11 +214,7 @@ fn main() -> anyhow::Result<()> {
         }
     }
     drop(attached);
-    let out = cli.node.out.clone().unwrap_or_else(|| launch.out.clone());
-    std::fs::create_dir_all(&out)?;
-    // The epoch label of the source, as the offline run writes it.
-    let epoch = source_epoch(&launch)?;
-    counters.published = write_run_product(&out.join(PRODUCT_FILE), &launch, &epoch, &rows)? as u64;
+    counters.published = files.finish()? as u64;
     if sp.is_some() {
         let mut gaps = assembler.summaries();
         for g in &mut gaps {

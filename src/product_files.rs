@@ -1,0 +1,95 @@
+//! A run's product files, written as the rows are released: `product.csv` (padstream-attitude/1)
+//! and `product.aem` (CCSDS AEM v2, KVN). The product node and the offline run write through
+//! this one writer, so the two runs' files are the same.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use crate::formats::aem::{AemHeader, AemWriter, creation_date};
+use crate::formats::csv::CsvWriter;
+use crate::formats::telemetry_dir::WriteError;
+use crate::formats::timestamps::{TimeSystem, parse_iso};
+use crate::launch::Launch;
+use crate::offline::ProductRow;
+use crate::pipeline::{PRODUCT_FILE, product_meta};
+
+/// The AEM product of a run, in its output directory.
+pub const AEM_FILE: &str = "product.aem";
+
+/// The open product files of a run.
+#[derive(Debug)]
+pub struct ProductFiles {
+    csv: CsvWriter<BufWriter<File>>,
+    aem: AemWriter<BufWriter<File>>,
+    csv_path: PathBuf,
+    aem_path: PathBuf,
+    last_ns: Option<i64>,
+}
+
+fn create(path: &Path) -> Result<BufWriter<File>, WriteError> {
+    let file = File::create(path).map_err(|source| WriteError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(BufWriter::with_capacity(1 << 20, file))
+}
+
+fn io_at(path: &Path) -> impl Fn(std::io::Error) -> WriteError + '_ {
+    move |source| WriteError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+impl ProductFiles {
+    /// Creates `product.csv` and `product.aem` in `out` (created if missing); `epoch` is the
+    /// source's TAI epoch label.
+    pub fn create(out: &Path, launch: &Launch, epoch: &str) -> Result<ProductFiles, WriteError> {
+        std::fs::create_dir_all(out).map_err(io_at(out))?;
+        let csv_path = out.join(PRODUCT_FILE);
+        let aem_path = out.join(AEM_FILE);
+        let meta = product_meta(launch, epoch);
+        let csv =
+            CsvWriter::new::<ProductRow>(create(&csv_path)?, &meta).map_err(io_at(&csv_path))?;
+        let epoch_tai = parse_iso(epoch, TimeSystem::Tai).map_err(|e| WriteError::Io {
+            path: aem_path.clone(),
+            source: std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()),
+        })?;
+        let header = AemHeader {
+            creation_date: creation_date(),
+            originator: "padstream".to_string(),
+            object_name: launch.product.object_name.clone(),
+            object_id: launch.product.object_id.clone(),
+            epoch: epoch_tai,
+            comment: meta.source.clone(),
+        };
+        let aem = AemWriter::new(create(&aem_path)?, header).map_err(io_at(&aem_path))?;
+        Ok(ProductFiles {
+            csv,
+            aem,
+            csv_path,
+            aem_path,
+            last_ns: None,
+        })
+    }
+
+    /// Writes rows (in time order, each epoch once).
+    pub fn push(&mut self, rows: &[ProductRow]) -> Result<(), WriteError> {
+        for r in rows {
+            debug_assert!(self.last_ns.is_none_or(|t| r.estimate.time.ns() > t));
+            self.last_ns = Some(r.estimate.time.ns());
+            self.csv.write(r).map_err(io_at(&self.csv_path))?;
+            self.aem.push(r).map_err(io_at(&self.aem_path))?;
+        }
+        Ok(())
+    }
+
+    /// Closes both files; returns the rows written.
+    pub fn finish(self) -> Result<usize, WriteError> {
+        let rows = self.csv.rows() as usize;
+        self.csv.finish().map_err(io_at(&self.csv_path))?;
+        self.aem.finish().map_err(io_at(&self.aem_path))?;
+        Ok(rows)
+    }
+}
