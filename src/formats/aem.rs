@@ -171,7 +171,11 @@ mod tests {
                     t as f64 * 1e-10,
                 )),
                 attitude_sigma: nalgebra::Vector3::new(1e-6, 1e-6, 1e-5),
-                calibration: CalibrationEstimate::default(),
+                calibration: CalibrationEstimate {
+                    bias: nalgebra::Vector3::zeros(),
+                    scale_factor: nalgebra::Vector3::zeros(),
+                    misalignment: [0.0; 6],
+                },
                 calibration_sigma: [0.0; 12],
                 flags: 0,
             },
