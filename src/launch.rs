@@ -130,6 +130,8 @@ pub enum Source {
     /// Read from telemetry files: `data = DIR` (gyro.csv, star.csv and, if present, truth.csv,
     /// starless.csv) or `gyro = FILE`, `star = FILE`.
     Files(TelemetryPaths),
+    /// The sensor streams of a recording (`recording = FILE`), republished as recorded.
+    Recording(PathBuf),
 }
 
 /// The kind of a node.
@@ -148,6 +150,8 @@ pub enum NodeKind {
     Batch,
     /// Writes the attitude product.
     Product,
+    /// Writes every topic of the run to one recording (`padstream replay` plays it back).
+    Recorder,
 }
 
 /// What to do when a node dies (only `never` for now).
@@ -183,6 +187,7 @@ struct RawSource {
     gyro: Option<PathBuf>,
     star: Option<PathBuf>,
     truth: Option<PathBuf>,
+    recording: Option<PathBuf>,
     duration: Option<f64>,
     on_bad_record: Option<String>,
     max_rate: Option<f64>,
@@ -365,19 +370,24 @@ impl Launch {
         };
         let base = path.parent().unwrap_or(Path::new("."));
         let r = &raw.source;
-        let source = match (&r.scenario, &r.data, &r.gyro, &r.star) {
-            (Some(s), None, None, None) => Source::Scenario(base.join(s)),
-            (None, Some(d), None, None) => Source::Files(TelemetryPaths::of_dir(&base.join(d))),
-            (None, None, Some(g), Some(st)) => Source::Files(TelemetryPaths {
+        let source = match (&r.scenario, &r.data, &r.gyro, &r.star, &r.recording) {
+            (Some(s), None, None, None, None) => Source::Scenario(base.join(s)),
+            (None, Some(d), None, None, None) => {
+                Source::Files(TelemetryPaths::of_dir(&base.join(d)))
+            }
+            (None, None, Some(g), Some(st), None) => Source::Files(TelemetryPaths {
                 gyro: base.join(g),
                 star: base.join(st),
                 truth: r.truth.as_ref().map(|t| base.join(t)),
                 starless: None,
             }),
+            (None, None, None, None, Some(rec)) => Source::Recording(base.join(rec)),
             _ => {
                 return Err(invalid(
                     "source",
-                    "give exactly one of `scenario`, `data` or the pair `gyro`, `star`".into(),
+                    "give exactly one of `scenario`, `data`, `recording` or the pair `gyro`, \
+                     `star`"
+                        .into(),
                 ));
             }
         };
@@ -408,7 +418,7 @@ impl Launch {
                     format!("{d} is not a positive number of seconds"),
                 ));
             }
-            if matches!(source, Source::Files(_)) {
+            if !matches!(source, Source::Scenario(_)) {
                 return Err(invalid(
                     "source.duration",
                     "only a scenario source has a duration to override".into(),

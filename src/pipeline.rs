@@ -22,13 +22,14 @@ use crate::metrics::{Metrics, in_gaps, metrics};
 use crate::offline::{DetectedGap, SpliceSettings};
 use crate::offline::{ProductRow, Source as RowSource};
 use crate::product_stream::{GapSummary, ProductAssembler, SegmentBuilder};
+use crate::recording::Recording;
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::{SimData, Simulation};
 use crate::splice_engine::{Served, SpliceEngine};
 use crate::streaming::{Counters, FilterNode};
 use crate::units::ARCSEC;
 use crate::wire::splice_to_chunks;
-use crate::wire::{gyro_to_wire, star_to_wire};
+use crate::wire::{gyro_from_wire, gyro_to_wire, star_from_wire, star_to_wire};
 use padstream_messages::wire::gap_kind;
 
 /// The product file of a run, in its output directory.
@@ -45,6 +46,9 @@ pub enum RunError {
     /// The telemetry could not be read.
     #[error(transparent)]
     Read(#[from] ReadError),
+    /// The recording could not be read.
+    #[error(transparent)]
+    Recording(#[from] crate::recording::RecordingError),
     /// The output could not be written.
     #[error(transparent)]
     Write(#[from] WriteError),
@@ -79,7 +83,7 @@ pub struct RunOutput {
 pub fn launch_scenario(launch: &Launch) -> Result<Option<Scenario>, RunError> {
     match &launch.source {
         Source::Scenario(path) => Ok(Some(scenario_file(launch, path)?)),
-        Source::Files(_) => Ok(None),
+        Source::Files(_) | Source::Recording(_) => Ok(None),
     }
 }
 
@@ -112,6 +116,16 @@ pub fn load_source_reported(
             ));
         }
         Source::Files(paths) => paths,
+        Source::Recording(path) => {
+            let r = Recording::read(path)?;
+            let data = SimData {
+                gyro: r.gyro().iter().filter_map(gyro_from_wire).collect(),
+                stars: r.stars().iter().filter_map(star_from_wire).collect(),
+                truth: Vec::new(),
+                starless: Vec::new(),
+            };
+            return Ok((data, r.header.epoch, Vec::new()));
+        }
     };
     let d = read_telemetry_files(dir, &launch.input)?;
     Ok((
@@ -138,6 +152,7 @@ pub fn source_epoch(launch: &Launch) -> Result<String, RunError> {
             };
             Ok(epoch_label(gyro_epoch(&paths.gyro, &quiet)?))
         }
+        Source::Recording(path) => Ok(Recording::read_header(path)?.epoch),
     }
 }
 

@@ -12,7 +12,10 @@
 //! - angles in rad, rates in rad/s, SI throughout.
 //!
 //! The only `unsafe` in the crate is the `ZeroCopySend` implementations the iceoryx2 derive
-//! generates for the `#[repr(C)]`, pointer-free message types.
+//! generates for the `#[repr(C)]`, pointer-free message types, and the read of their type
+//! names in [`wire::type_name`].
+//!
+//! With the `serde` feature the message types are `Serialize`/`Deserialize` (recordings use it).
 
 pub mod status;
 pub mod topics;

@@ -32,6 +32,15 @@ fn finite<const N: usize>(values: &[f64; N]) -> Option<(usize, f64)> {
         .find(|(_, v)| !v.is_finite())
 }
 
+/// The versioned type name a message type carries on the bus (`padstream/GyroSample/v1`):
+/// what recordings store to refuse a file of another message version.
+pub fn type_name<T: ZeroCopySend>() -> &'static str {
+    // SAFETY: `type_name` is an unsafe trait function only because an implementor vouches for
+    // the name; every padstream type's name comes from its derive, and reading it does nothing
+    // else.
+    unsafe { <T as ZeroCopySend>::type_name() }
+}
+
 /// Why a quaternion is not a wire attitude.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum QuaternionError {
@@ -75,6 +84,7 @@ pub fn check_quaternion(q: &[f64; 4]) -> Result<(), QuaternionError> {
 /// One gyro sample: the angle increment over `[time_ns, time_ns + interval_ns]`.
 /// Topic `<prefix>/gyro`; published by gyro replays, one per sample, in time order.
 #[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("padstream/GyroSample/v1")]
 pub struct GyroSample {
@@ -153,6 +163,7 @@ impl GyroSample {
 /// One star-tracker frame. A blind frame (status ≠ valid) carries zeros in `quaternion` and
 /// `sigma_rad`, never a made-up attitude. Topic `<prefix>/star`.
 #[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("padstream/StarFrame/v1")]
 pub struct StarFrame {
@@ -253,6 +264,7 @@ pub mod filter_id {
 /// The attitude estimate at one gyro epoch. Topic `<prefix>/attitude/ekf` (the filter node; a
 /// plug-in filter publishes here instead) and, for splices, `<prefix>/attitude/splice`.
 #[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("padstream/AttitudeEstimate/v1")]
 pub struct AttitudeEstimate {
@@ -362,6 +374,7 @@ pub const GAP_CAUSE_DROPOUT: u8 = 255;
 
 /// A starless-interval event. Topic `<prefix>/gap`; published by the gap detector.
 #[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("padstream/GapEvent/v1")]
 pub struct GapEvent {
@@ -436,6 +449,7 @@ pub mod splice_method {
 /// A request to splice over a closed gap. Request-response service `<prefix>/splice`; the gap
 /// detector is the client, the batch node the server, answering with [`SplicedChunk`]s.
 #[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("padstream/SpliceRequest/v1")]
 pub struct SpliceRequest {
@@ -510,6 +524,7 @@ pub mod splice_failure {
 /// of them when `consistent = 0`) are degraded. The batch node answers the gap detector's
 /// request with these and publishes the same on `<prefix>/attitude/splice` for the product.
 #[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("padstream/SplicedChunk/v1")]
 pub struct SplicedChunk {
@@ -529,6 +544,7 @@ pub struct SplicedChunk {
     /// Epochs used in `estimates` (≤ [`SPLICE_CHUNK_EPOCHS`]).
     pub epochs: u32,
     /// The spliced estimates, time increasing (`filter_id` = 64 + [`splice_method`]).
+    #[cfg_attr(feature = "serde", serde(with = "chunk_estimates"))]
     pub estimates: [AttitudeEstimate; SPLICE_CHUNK_EPOCHS],
     /// Last chunk only: |R| per axis at the gap's start (splice − EKF over combined 1-sigma;
     /// −1: no check there).
@@ -553,6 +569,30 @@ pub struct SplicedChunk {
     pub closed: u8,
     /// Zero.
     pub _reserved: [u8; 2],
+}
+
+/// serde has arrays up to 32 elements; a chunk's estimates go as a sequence of exactly
+/// [`SPLICE_CHUNK_EPOCHS`].
+#[cfg(feature = "serde")]
+mod chunk_estimates {
+    use super::{AttitudeEstimate, SPLICE_CHUNK_EPOCHS};
+
+    pub fn serialize<S: serde::Serializer>(
+        v: &[AttitudeEstimate; SPLICE_CHUNK_EPOCHS],
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        s.collect_seq(v.iter())
+    }
+
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(
+        d: D,
+    ) -> Result<[AttitudeEstimate; SPLICE_CHUNK_EPOCHS], D::Error> {
+        let v: Vec<AttitudeEstimate> = serde::Deserialize::deserialize(d)?;
+        let n = v.len();
+        v.try_into().map_err(|_| {
+            serde::de::Error::invalid_length(n, &"exactly SPLICE_CHUNK_EPOCHS estimates")
+        })
+    }
 }
 
 impl Default for SplicedChunk {
@@ -652,6 +692,7 @@ impl SplicedChunk {
 
 /// A node's counters, published periodically and at the end. Topic `<prefix>/health`.
 #[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("padstream/NodeHealth/v1")]
 pub struct NodeHealth {
@@ -697,6 +738,7 @@ impl NodeHealth {
 /// filter can finish a gyro epoch without waiting for the next frame (1 Hz) to show that none
 /// came in between. Topic `<prefix>/<stream>/watermark`.
 #[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("padstream/Watermark/v1")]
 pub struct Watermark {
@@ -735,6 +777,7 @@ impl Watermark {
 /// The last message of a stream: the publisher sends it after its last sample so that
 /// receivers know no more data can arrive. Topic `<prefix>/<stream>/end`.
 #[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("padstream/EndOfStream/v1")]
 pub struct EndOfStream {

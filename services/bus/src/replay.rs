@@ -207,13 +207,14 @@ fn write_send_log(path: &PathBuf, sends: &[(u64, i64, i64)]) -> Result<(), Strin
 /// A whole replay node: parses the command line, loads the run's telemetry, publishes
 /// `pick(telemetry)` on `topic` paced by mission time (with watermarks on
 /// `<stream>/watermark` if `watermarks`), ends it on `<stream>/end`, and prints the counters
-/// line. The gyro and star replays are this with their own topic and messages.
+/// line. A recording source is replayed with `recorded(recording)`: the messages as recorded. The gyro and star replays are this with their own topic and messages.
 pub fn replay_node<T: Replayed>(
     name: &str,
     topic: Topic,
     stream: Stream,
     buffer: usize,
     pick: fn(&padstream::sim::SimData) -> Vec<T>,
+    recorded: fn(&padstream::recording::Recording) -> Vec<T>,
     watermarks: bool,
 ) -> Result<(), String> {
     use clap::Parser;
@@ -239,17 +240,27 @@ pub fn replay_node<T: Replayed>(
     } else {
         None
     };
-    let (source, _) = padstream::pipeline::load_source(&launch)
-        .map_err(|e| format!("loading the run's telemetry: {e}"))?;
-    let first_gyro = source.gyro.first();
-    let messages = pick(&source);
+    // A recording's messages go out as recorded; other sources through the wire conversion.
+    let (messages, first_gyro) = match &launch.source {
+        padstream::launch::Source::Recording(path) => {
+            let r = padstream::recording::Recording::read(path).map_err(|e| e.to_string())?;
+            let first = r.gyro().first().map(|g| (g.time_ns, g.interval_ns));
+            (recorded(&r), first)
+        }
+        _ => {
+            let (source, _) = padstream::pipeline::load_source(&launch)
+                .map_err(|e| format!("loading the run's telemetry: {e}"))?;
+            let first = source.gyro.first().map(|g| (g.time.ns(), g.interval_ns));
+            (pick(&source), first)
+        }
+    };
     let settings = ReplaySettings {
         speed,
         consumers: cli.node.consumers,
         timeout: cli.node.timeout(),
-        origin_ns: first_gyro.map_or(0, |g| g.time.ns()),
+        origin_ns: first_gyro.map_or(0, |g| g.0),
         wall_start: cli.node.wall_start(),
-        watermark_period_ns: first_gyro.map(|g| g.interval_ns),
+        watermark_period_ns: first_gyro.map(|g| g.1),
         log_sends: cli.node.latency_log.is_some(),
     };
     let report =

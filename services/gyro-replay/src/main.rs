@@ -14,6 +14,7 @@ fn main() -> anyhow::Result<()> {
         Stream::Gyro,
         qos::GYRO_BUFFER,
         |d| d.gyro.iter().map(gyro_to_wire).collect(),
+        padstream::recording::Recording::gyro,
         false,
     )
     .map_err(anyhow::Error::msg)

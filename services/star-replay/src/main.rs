@@ -15,6 +15,7 @@ fn main() -> anyhow::Result<()> {
         Stream::Star,
         qos::STAR_BUFFER,
         |d| d.stars.iter().map(star_to_wire).collect(),
+        padstream::recording::Recording::stars,
         true,
     )
     .map_err(anyhow::Error::msg)

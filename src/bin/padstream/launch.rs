@@ -40,6 +40,20 @@ pub struct Args {
     input: padstream::launch::InputArgs,
 }
 
+impl Args {
+    /// A launch of `launch` at `speed` (else the file's), everything else by default.
+    pub fn for_file(launch: PathBuf, speed: Option<String>) -> Args {
+        Args {
+            launch,
+            speed,
+            out: None,
+            latency: false,
+            start_delay: 5.0,
+            input: padstream::launch::InputArgs::default(),
+        }
+    }
+}
+
 fn binary(kind: NodeKind) -> &'static str {
     match kind {
         NodeKind::GyroReplay => "padstream-gyro-replay",
@@ -48,13 +62,14 @@ fn binary(kind: NodeKind) -> &'static str {
         NodeKind::GapDetector => "padstream-gap-detector",
         NodeKind::Batch => "padstream-batch",
         NodeKind::Product => "padstream-product",
+        NodeKind::Recorder => "padstream-recorder",
     }
 }
 
 /// Consumers first: a producer waits for its subscribers, so they must exist.
 fn start_order(kind: NodeKind) -> u8 {
     match kind {
-        NodeKind::Product => 0,
+        NodeKind::Product | NodeKind::Recorder => 0,
         NodeKind::Batch => 1,
         NodeKind::GapDetector => 2,
         NodeKind::Ekf => 3,
@@ -66,12 +81,16 @@ fn start_order(kind: NodeKind) -> u8 {
 /// How many subscribers of a node's output stream its publishers wait for.
 fn consumers(kind: NodeKind, nodes: &[padstream::launch::NodeSpec]) -> usize {
     let count = |ks: &[NodeKind]| nodes.iter().filter(|n| ks.contains(&n.kind)).count();
+    // A recorder subscribes to every published topic.
+    let recorders = count(&[NodeKind::Recorder]);
     match kind {
         NodeKind::GyroReplay | NodeKind::StarReplay => {
-            count(&[NodeKind::Ekf, NodeKind::GapDetector, NodeKind::Batch])
+            count(&[NodeKind::Ekf, NodeKind::GapDetector, NodeKind::Batch]) + recorders
         }
-        NodeKind::Ekf | NodeKind::GapDetector | NodeKind::Batch => count(&[NodeKind::Product]),
-        NodeKind::Product => 0,
+        NodeKind::Ekf | NodeKind::GapDetector | NodeKind::Batch => {
+            count(&[NodeKind::Product]) + recorders
+        }
+        NodeKind::Product | NodeKind::Recorder => 0,
     }
 }
 

@@ -3,6 +3,7 @@
 mod estimate;
 mod launch;
 mod noise;
+mod replay;
 mod run;
 mod simulate;
 mod tables;
@@ -33,6 +34,8 @@ enum Command {
     Launch(launch::Args),
     /// Run a launch file's pipeline (`--offline`: in this process).
     Run(run::Args),
+    /// Replay a recording's sensor streams through its run's pipeline (or another's).
+    Replay(replay::Args),
     /// Gyro noise analysis: Allan deviation, PSD, coefficients, plots, filter config.
     Noise(noise::Args),
     /// Recompute the dissertation's simulated-data tables 6.2, 6.4, 6.5, 6.9–6.12.
@@ -57,6 +60,7 @@ fn main() -> ExitCode {
         Command::Noise(args) => noise::run(args),
         Command::Run(args) => run::run(args),
         Command::Launch(args) => launch::run(args),
+        Command::Replay(args) => replay::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
