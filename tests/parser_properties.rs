@@ -1,0 +1,203 @@
+//! Property tests of the input parsers (the telemetry issue): arbitrary bytes and arbitrary
+//! records never panic, every rejection has a line and a reason, nothing is both accepted and
+//! rejected, and every accepted record meets the library's invariants. The same parsers are
+//! fuzzed by `fuzz/` (cargo-fuzz; see fuzz/README.md) outside CI.
+
+use std::path::Path;
+
+use padstream::formats::sensor_input::{
+    TELEMETRY_GYRO_FORMAT, TELEMETRY_STAR_FORMAT, parse_gyro_input, parse_star_input,
+};
+use padstream::formats::timestamps::{TaiNs, TimeSystem, format_tai, parse_iso, parse_seconds};
+use padstream::formats::validation::{InputOptions, InputReport};
+use padstream::recording::Recording;
+use padstream::telemetry::StarReading;
+use proptest::prelude::*;
+
+const GYRO_HEADER: &str = "# padstream-telemetry-gyro/1
+# time_system = UTC
+# time = iso8601
+# measurement = rate
+# unit = deg/s
+# period = 0.1
+# time_tag = end
+time,x,y,z,status
+";
+
+const STAR_HEADER: &str = "# padstream-telemetry-star/1
+# time_system = TAI
+# time = seconds
+# epoch = 2003-10-01T00:00:00
+# quaternion = scalar_first
+# rotation = body_to_inertial
+# sigma = per_axis
+# sigma_unit = arcsec
+time,qs,qx,qy,qz,sigma_x,sigma_y,sigma_z,status
+";
+
+const SIM_GYRO_HEADER: &str = "# padstream-gyro/1
+# epoch = 2003-10-01T00:00:00
+time_ns,seq,interval_ns,dtheta_x_rad,dtheta_y_rad,dtheta_z_rad,status
+";
+
+fn check_report(r: &InputReport) {
+    assert_eq!(r.accepted + r.rejected, r.records, "{r:?}");
+    for b in &r.first {
+        assert!(b.line >= 1);
+        assert!(!b.reason.is_empty(), "{b:?}");
+    }
+    assert_eq!(r.by_kind.values().sum::<u64>(), r.rejected);
+}
+
+fn check_gyro(bytes: &[u8], options: &InputOptions) {
+    if let Ok(f) = parse_gyro_input(bytes, "g.csv", options) {
+        check_report(&f.report);
+        for w in f.records.windows(2) {
+            assert!(w[1].time > w[0].time);
+        }
+        for g in &f.records {
+            assert!(g.interval_ns > 0);
+            let rate = g.angle_increment_rad.abs().max() / (g.interval_ns as f64 * 1e-9);
+            assert!(rate.is_finite() && rate <= options.max_rate_rad_s);
+        }
+    }
+}
+
+fn check_star(bytes: &[u8]) {
+    let epoch = TaiNs(0);
+    if let Ok(f) = parse_star_input(bytes, "s.csv", &InputOptions::default(), epoch) {
+        check_report(&f.report);
+        for w in f.records.windows(2) {
+            assert!(w[1].time > w[0].time);
+        }
+        for s in &f.records {
+            if let StarReading::Valid(m) = &s.reading {
+                assert!((m.attitude.into_inner().norm() - 1.0).abs() < 1e-12);
+                assert!(m.attitude.w >= 0.0);
+                assert!(m.sigma_rad.iter().all(|v| v.is_finite() && *v > 0.0));
+            }
+        }
+    }
+}
+
+/// A field: usually a plausible number, sometimes something else.
+fn field() -> impl Strategy<Value = String> {
+    prop_oneof![
+        6 => (-1.0f64..1.0).prop_map(|v| format!("{v:e}")),
+        2 => any::<f64>().prop_map(|v| v.to_string()),
+        1 => Just("NaN".to_string()),
+        1 => Just("-inf".to_string()),
+        1 => Just(String::new()),
+        1 => "[ -~]{0,12}",
+    ]
+}
+
+fn stamp() -> impl Strategy<Value = String> {
+    prop_oneof![
+        8 => (0u32..600, 0u32..10).prop_map(|(s, d)| {
+            format!("2003-10-01T00:{:02}:{:02}.{d}00000000Z", s / 60, s % 60)
+        }),
+        1 => "[0-9T:.Z-]{0,30}",
+        1 => (0i64..100_000).prop_map(|s| format!("{}", s)),
+    ]
+}
+
+fn status() -> impl Strategy<Value = String> {
+    prop_oneof![
+        8 => Just("valid".to_string()),
+        1 => Just("invalid".to_string()),
+        1 => Just("sun".to_string()),
+        1 => "[a-z]{0,8}",
+    ]
+}
+
+fn gyro_line() -> impl Strategy<Value = String> {
+    (stamp(), field(), field(), field(), status(), 0usize..8).prop_map(|(t, x, y, z, s, cut)| {
+        let line = format!("{t},{x},{y},{z},{s}");
+        // Now and then a line with a field too few or too many.
+        match cut {
+            0 => format!("{t},{x},{y},{z}"),
+            1 => format!("{line},{x}"),
+            _ => line,
+        }
+    })
+}
+
+fn star_line() -> impl Strategy<Value = String> {
+    // Half the lines carry a unit quaternion and positive sigmas, so that records get through.
+    let plausible = (prop::array::uniform4(-1.0f64..1.0), prop::array::uniform3(0.1f64..30.0))
+        .prop_filter("not near zero", |(q, _)| q.iter().map(|v| v * v).sum::<f64>() > 0.01)
+        .prop_map(|(q, s)| {
+            let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let q: Vec<String> = q.iter().map(|v| format!("{:e}", v / n)).collect();
+            format!("{},{:e},{:e},{:e}", q.join(","), s[0], s[1], s[2])
+        });
+    let arbitrary = prop::collection::vec(field(), 7).prop_map(|f| f.join(","));
+    (
+        (0u32..100_000).prop_map(|t| format!("{}.{}", t / 10, t % 10)),
+        prop_oneof![plausible, arbitrary],
+        status(),
+    )
+        .prop_map(|(t, f, s)| format!("{t},{f},{s}"))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+    #[test]
+    fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..2048), which in 0u8..4) {
+        // Behind each dialect's header too, so the record parsers see the bytes.
+        let prefix: &[u8] = match which {
+            0 => b"",
+            1 => GYRO_HEADER.as_bytes(),
+            2 => STAR_HEADER.as_bytes(),
+            _ => SIM_GYRO_HEADER.as_bytes(),
+        };
+        let all = [prefix, &bytes[..]].concat();
+        check_gyro(&all, &InputOptions::default());
+        check_star(&all);
+        let _ = Recording::from_reader(&all[..], Path::new("r.padrec"));
+        let _ = Recording::from_reader(&[&b"PADSREC\n\x01\0\0\0"[..], &bytes[..]].concat()[..], Path::new("r.padrec"));
+        let text = String::from_utf8_lossy(&bytes);
+        let _ = parse_iso(&text, TimeSystem::Utc);
+        let _ = parse_seconds(&text);
+    }
+
+    #[test]
+    fn arbitrary_gyro_records_are_accepted_or_rejected_with_a_reason(
+        lines in prop::collection::vec(gyro_line(), 0..60),
+        truncate in any::<bool>(),
+    ) {
+        let mut text = GYRO_HEADER.to_string() + &lines.join("\n");
+        if !truncate {
+            text.push('\n');
+        }
+        let f = parse_gyro_input(text.as_bytes(), "g.csv", &InputOptions::default());
+        let f = f.expect("a well-formed header is always read");
+        prop_assert_eq!(f.report.records, lines.len() as u64);
+        check_gyro(text.as_bytes(), &InputOptions::default());
+    }
+
+    #[test]
+    fn arbitrary_star_records_are_accepted_or_rejected_with_a_reason(
+        lines in prop::collection::vec(star_line(), 0..60),
+    ) {
+        let text = STAR_HEADER.to_string() + &lines.join("\n") + "\n";
+        let f = parse_star_input(text.as_bytes(), "s.csv", &InputOptions::default(), TaiNs(0));
+        let f = f.expect("a well-formed header is always read");
+        prop_assert_eq!(f.report.records, lines.len() as u64);
+        check_star(text.as_bytes());
+    }
+
+    #[test]
+    fn calendar_stamps_round_trip(ns in -2_000_000_000_000_000_000i64..4_000_000_000_000_000_000) {
+        let t = TaiNs(ns);
+        prop_assert_eq!(parse_iso(&format_tai(t), TimeSystem::Tai), Ok(t));
+    }
+}
+
+#[test]
+fn the_headers_above_are_the_dialects() {
+    assert!(GYRO_HEADER.starts_with(TELEMETRY_GYRO_FORMAT));
+    assert!(STAR_HEADER.starts_with(TELEMETRY_STAR_FORMAT));
+}
