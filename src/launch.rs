@@ -16,7 +16,7 @@
 //! states = 15                   # 6 or 15
 //! [[node]]
 //! name = "ekf"
-//! kind = "ekf"                  # gyro-replay, star-replay, ekf, product
+//! kind = "ekf"                  # gyro-replay, star-replay, ekf, gap-detector, batch, product, recorder
 //! restart = "never"
 //! ```
 

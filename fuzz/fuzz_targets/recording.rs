@@ -1,0 +1,15 @@
+//! Any bytes as a recording, and any bytes after a valid magic and version: refused with a
+//! reason or read, never a panic or an unbounded allocation.
+
+#![no_main]
+
+use std::path::Path;
+
+use libfuzzer_sys::fuzz_target;
+use padstream::recording::Recording;
+
+fuzz_target!(|data: &[u8]| {
+    let _ = Recording::from_reader(data, Path::new("fuzz.padrec"));
+    let framed = [&b"PADSREC\n\x01\0\0\0"[..], data].concat();
+    let _ = Recording::from_reader(&framed[..], Path::new("fuzz.padrec"));
+});
