@@ -125,8 +125,13 @@ fn gyro_line() -> impl Strategy<Value = String> {
 
 fn star_line() -> impl Strategy<Value = String> {
     // Half the lines carry a unit quaternion and positive sigmas, so that records get through.
-    let plausible = (prop::array::uniform4(-1.0f64..1.0), prop::array::uniform3(0.1f64..30.0))
-        .prop_filter("not near zero", |(q, _)| q.iter().map(|v| v * v).sum::<f64>() > 0.01)
+    let plausible = (
+        prop::array::uniform4(-1.0f64..1.0),
+        prop::array::uniform3(0.1f64..30.0),
+    )
+        .prop_filter("not near zero", |(q, _)| {
+            q.iter().map(|v| v * v).sum::<f64>() > 0.01
+        })
         .prop_map(|(q, s)| {
             let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
             let q: Vec<String> = q.iter().map(|v| format!("{:e}", v / n)).collect();

@@ -488,3 +488,55 @@ fn quaternions(product: &str) -> Vec<[f64; 4]> {
         })
         .collect()
 }
+
+#[test]
+fn noise_reads_the_telemetry_gyro_file() {
+    // The sample set's gyro file (rates in deg/s, UTC stamps) against the same simulation in
+    // the simulator's dialect (increments in rad): the same Allan deviations, to the rounding of
+    // the unit conversion (1e-9 relative is ~10⁶ times that rounding).
+    let dir = tempfile::tempdir().unwrap();
+    let sim = dir.path().join("sim");
+    ok(padstream(&[
+        "simulate",
+        "--scenario",
+        &format!("{SAMPLE}/scenario.toml"),
+        "--out",
+        sim.to_str().unwrap(),
+    ]));
+    let mut tables = Vec::new();
+    for (gyro, name) in [
+        (format!("{SAMPLE}/gyro.csv"), "telemetry"),
+        (sim.join("gyro.csv").display().to_string(), "simulator"),
+    ] {
+        let out = dir.path().join(name);
+        ok(padstream(&[
+            "noise",
+            "--gyro",
+            &gyro,
+            "--out",
+            out.to_str().unwrap(),
+        ]));
+        tables.push(std::fs::read_to_string(out.join("allan_z.csv")).unwrap());
+    }
+    let numbers = |t: &str| -> Vec<f64> {
+        t.lines()
+            .filter(|l| !l.starts_with('#'))
+            .skip(1)
+            .flat_map(|l| {
+                l.split(',')
+                    .map(|x| x.parse::<f64>().unwrap())
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    };
+    let (a, b) = (numbers(&tables[0]), numbers(&tables[1]));
+    assert!(a.len() > 20, "{}", tables[0]);
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        // NaN where a column has no value at the longest τ, in both.
+        assert!(
+            (x.is_nan() && y.is_nan()) || (x - y).abs() <= 1e-9 * x.abs().max(y.abs()),
+            "{x} vs {y}"
+        );
+    }
+}
