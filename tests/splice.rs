@@ -7,34 +7,8 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{ok, padstream};
+use common::{SPLICING_NODES, ok, padstream};
 use serde_json::Value;
-
-const NODES: &str = r#"
-[[node]]
-name = "gyro-replay"
-kind = "gyro-replay"
-
-[[node]]
-name = "star-replay"
-kind = "star-replay"
-
-[[node]]
-name = "ekf"
-kind = "ekf"
-
-[[node]]
-name = "gap-detector"
-kind = "gap-detector"
-
-[[node]]
-name = "batch"
-kind = "batch"
-
-[[node]]
-name = "product"
-kind = "product"
-"#;
 
 fn summary(dir: &Path) -> Value {
     let text = std::fs::read_to_string(dir.join("summary.json")).unwrap();
@@ -180,7 +154,7 @@ cause = "no_stars"
     let launch = tmp.path().join("gap_kinds_launch.toml");
     std::fs::write(
         &launch,
-        format!("name = \"gap_kinds\"\nspeed = \"max\"\nout = \"out\"\n[source]\ndata = \"data\"\n{NODES}"),
+        format!("name = \"gap_kinds\"\nspeed = \"max\"\nout = \"out\"\n[source]\ndata = \"data\"\n{SPLICING_NODES}"),
     )
     .unwrap();
     let reference = offline(&launch, &tmp.path().join("offline"));
@@ -264,7 +238,7 @@ fn decisions_do_not_depend_on_the_speed() {
     std::fs::write(
         &launch,
         format!(
-            "name = \"short\"\nspeed = \"max\"\nout = \"out\"\n[source]\nscenario = \"short_gap.toml\"\nduration = 60.0\n[splice]\npre_margin = 15.0\npost_margin = 15.0\n{NODES}"
+            "name = \"short\"\nspeed = \"max\"\nout = \"out\"\n[source]\nscenario = \"short_gap.toml\"\nduration = 60.0\n[splice]\npre_margin = 15.0\npost_margin = 15.0\n{SPLICING_NODES}"
         ),
     )
     .unwrap();

@@ -7,7 +7,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use common::{ok, padstream};
+use common::{SPLICING_NODES, ok, padstream};
 use padstream::formats::telemetry_export::{
     ExportLayout, GyroForm, TimeForm, export_gyro, export_star,
 };
@@ -15,32 +15,6 @@ use padstream::formats::timestamps::{TaiNs, TimeSystem, parse_iso};
 use serde_json::Value;
 
 const SAMPLE: &str = "launch/telemetry/sample";
-
-const NODES: &str = r#"
-[[node]]
-name = "gyro-replay"
-kind = "gyro-replay"
-
-[[node]]
-name = "star-replay"
-kind = "star-replay"
-
-[[node]]
-name = "ekf"
-kind = "ekf"
-
-[[node]]
-name = "gap-detector"
-kind = "gap-detector"
-
-[[node]]
-name = "batch"
-kind = "batch"
-
-[[node]]
-name = "product"
-kind = "product"
-"#;
 
 /// A launch file in `dir` over `dir/gyro.csv` and `dir/star.csv` (the sample's splice set-up).
 fn launch_file(dir: &Path) -> PathBuf {
@@ -55,7 +29,7 @@ star = "star.csv"
 pre_margin = 240.0
 post_margin = 200.0
 timeout = 300.0
-{NODES}"#
+{SPLICING_NODES}"#
     );
     let path = dir.join("files.toml");
     std::fs::write(&path, text).unwrap();
@@ -143,15 +117,19 @@ fn insert_after(lines: &mut Vec<String>, bad: Vec<(usize, String)>) -> Vec<usize
     numbers
 }
 
-/// One bad gyro record of each kind, built from the good lines around it.
+/// Data line `i` of `lines` with field `col` set to `v`.
+fn edited(lines: &[String], i: usize, col: usize, v: &str) -> String {
+    let mut f = fields(&lines[first_data(lines) + i]);
+    f[col] = v.to_string();
+    f.join(",")
+}
+
+/// One bad gyro record of each kind, built from the good lines around it (inserted after data
+/// line `i`, most carry line `i + 1`'s time).
 fn bad_gyro(lines: &[String]) -> Vec<(usize, String, &'static str)> {
     let d = first_data(lines);
     let line = |i: usize| fields(&lines[d + i]);
-    let with = |i: usize, col: usize, v: &str| {
-        let mut f = line(i + 1);
-        f[col] = v.to_string();
-        f.join(",")
-    };
+    let with = |i: usize, col: usize, v: &str| edited(lines, i + 1, col, v);
     vec![
         (100, with(100, 1, "NaN"), "not_finite"),
         (200, with(200, 2, "inf"), "not_finite"),
@@ -181,13 +159,7 @@ fn bad_gyro(lines: &[String]) -> Vec<(usize, String, &'static str)> {
 }
 
 fn bad_star(lines: &[String]) -> Vec<(usize, String, &'static str)> {
-    let d = first_data(lines);
-    let line = |i: usize| fields(&lines[d + i]);
-    let with = |i: usize, col: usize, v: &str| {
-        let mut f = line(i + 1);
-        f[col] = v.to_string();
-        f.join(",")
-    };
+    let with = |i: usize, col: usize, v: &str| edited(lines, i + 1, col, v);
     vec![
         (20, with(20, 1, "0.9"), "non_unit_quaternion"),
         (40, with(40, 5, "0"), "sigma"),
