@@ -98,6 +98,8 @@ fn stamp() -> impl Strategy<Value = String> {
             format!("2003-10-01T00:{:02}:{:02}.{d}00000000Z", s / 60, s % 60)
         }),
         1 => "[0-9T:.Z-]{0,30}",
+        // Any year, month, day and clock digits: the calendar arithmetic's edges.
+        1 => "[0-9]{4}-[0-9]{2}-[0-9]{2}T[0-9]{2}:[0-9]{2}:[0-9]{2}(\\.[0-9]{1,9})?Z",
         1 => (0i64..100_000).prop_map(|s| format!("{}", s)),
     ]
 }
@@ -138,12 +140,13 @@ fn star_line() -> impl Strategy<Value = String> {
             format!("{},{:e},{:e},{:e}", q.join(","), s[0], s[1], s[2])
         });
     let arbitrary = prop::collection::vec(field(), 7).prop_map(|f| f.join(","));
-    (
-        (0u32..100_000).prop_map(|t| format!("{}.{}", t / 10, t % 10)),
-        prop_oneof![plausible, arbitrary],
-        status(),
-    )
-        .prop_map(|(t, f, s)| format!("{t},{f},{s}"))
+    let time = prop_oneof![
+        8 => (0u32..100_000).prop_map(|t| format!("{}.{}", t / 10, t % 10)),
+        // Seconds anywhere in (and beyond) the nanosecond range.
+        1 => any::<i64>().prop_map(|t| format!("{t}")),
+        1 => (any::<i64>(), 0u32..1_000_000_000).prop_map(|(t, f)| format!("{}.{f:09}", t / 1_000_000_000)),
+    ];
+    (time, prop_oneof![plausible, arbitrary], status()).prop_map(|(t, f, s)| format!("{t},{f},{s}"))
 }
 
 proptest! {

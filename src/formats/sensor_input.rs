@@ -117,6 +117,14 @@ pub fn parse_gyro_input(
     for l in internal_lines::<GyroSample>(&s, file)? {
         c.record();
         let g = internal_record::<GyroSample>(l).and_then(|g| {
+            check_span(g.time.ns(), "time_ns")?;
+            if g.interval_ns > 86_400 * NS_PER_S {
+                return Err(Fault::at(
+                    "interval_ns",
+                    BadKind::Time,
+                    "an interval longer than a day",
+                ));
+            }
             check_order(g.time.ns(), records.last().map(|p| p.time.ns()), "time_ns")?;
             check_rate(&g, options.max_rate_rad_s, "dtheta_x_rad")?;
             Ok(g)
@@ -156,6 +164,7 @@ pub fn parse_star_input(
         c.record();
         let f = internal_record::<StarFrame>(l).and_then(|mut f| {
             f.time = shift_time(f.time.ns(), shift, "time_ns")?;
+            check_span(f.time.ns(), "time_ns")?;
             check_order(f.time.ns(), records.last().map(|p| p.time.ns()), "time_ns")?;
             Ok(f)
         });
@@ -318,8 +327,31 @@ fn clock(s: &Sections<'_>, file: &str) -> Result<Clock, ReadError> {
     Ok(Clock { system, iso, epoch })
 }
 
+/// The largest |mission time| (ns from the epoch) a record may carry, about 73 years: the
+/// difference of any two stays far inside `i64`.
+pub const MAX_MISSION_NS: i64 = 1 << 61;
+
+/// Rejects a mission time beyond [`MAX_MISSION_NS`].
+fn check_span(t: i64, column: &str) -> Result<(), Fault> {
+    if t.unsigned_abs() > MAX_MISSION_NS as u64 {
+        return Err(Fault::at(
+            column,
+            BadKind::Time,
+            "more than 73 years from the epoch",
+        ));
+    }
+    Ok(())
+}
+
+/// Mission time `t − epoch`, if within [`MAX_MISSION_NS`].
+fn mission(t: i64, epoch: TaiNs, column: &str) -> Result<i64, Fault> {
+    t.checked_sub(epoch.0)
+        .filter(|m| m.unsigned_abs() <= MAX_MISSION_NS as u64)
+        .ok_or_else(|| Fault::at(column, BadKind::Time, "more than 73 years from the epoch"))
+}
+
 impl Clock {
-    /// The TAI instant of a time field.
+    /// The TAI instant of a time field (within the years 1900–2150).
     fn read(&self, text: &str) -> Result<TaiNs, Fault> {
         let bad = |e: crate::formats::timestamps::TimeError| {
             Fault::at("time", BadKind::Time, e.to_string())
@@ -329,11 +361,12 @@ impl Clock {
         } else {
             let ns = parse_seconds(text).map_err(bad)?;
             let epoch = self.epoch.unwrap_or(TaiNs(0));
-            epoch
-                .0
-                .checked_add(ns)
+            ns.checked_add(epoch.0)
+                .filter(|_| ns.unsigned_abs() <= MAX_MISSION_NS as u64)
                 .map(TaiNs)
-                .ok_or_else(|| Fault::at("time", BadKind::Time, "time out of range"))
+                .ok_or_else(|| {
+                    Fault::at("time", BadKind::Time, "more than 73 years from the epoch")
+                })
         }
     }
 }
@@ -395,12 +428,14 @@ fn telemetry_gyro(
     })?;
     let period_ns = parse_seconds(period_text)
         .ok()
-        .filter(|&p| p > 0)
+        .filter(|&p| p > 0 && p <= 86_400 * NS_PER_S)
         .ok_or_else(|| {
             header_err(
                 file,
                 s.columns_line,
-                format!("header `period`: `{period_text}` is not a positive number of seconds"),
+                format!(
+                    "header `period`: `{period_text}` is not a number of seconds in (0, 86400]"
+                ),
             )
         })?;
     // An increment or a rate covers [t, t + period] or [t − period, t]; a readout is a point.
@@ -428,6 +463,7 @@ fn telemetry_gyro(
     let mut samples: Vec<GyroSample> = Vec::new();
     let mut last_time: Option<i64> = None;
     let mut last_readout: Option<(i64, Vector3<f64>, GyroStatus)> = None;
+    let mut first_midnight: Option<TaiNs> = None;
     for l in &s.data {
         c.record();
         let parsed = (|| -> Result<Option<GyroSample>, Fault> {
@@ -482,6 +518,7 @@ fn telemetry_gyro(
         match parsed {
             Ok(Some(g)) => {
                 c.accept();
+                first_midnight.get_or_insert(midnight(TaiNs(g.time.ns())));
                 samples.push(g);
             }
             // The first readout of an angle file only starts the first interval.
@@ -493,11 +530,13 @@ fn telemetry_gyro(
         .epoch
         .or_else(|| samples.first().map(|g| midnight(TaiNs(g.time.ns()))))
         .unwrap_or(TaiNs(0));
-    let first = samples.first().map_or(0, |g| g.time.ns());
+    let first = samples.first().map_or(0, |g| i128::from(g.time.ns()));
     for g in &mut samples {
         // A sample's seq counts periods from the first: a lost or rejected sample leaves a hole.
-        let k = (g.time.ns() - first + period_ns / 2) / period_ns;
+        let k =
+            (i128::from(g.time.ns()) - first + i128::from(period_ns / 2)) / i128::from(period_ns);
         g.seq = u64::try_from(k).unwrap_or(0);
+        // Both are within 1900–2150 (the clock's bound), so this does not overflow.
         g.time = MissionTime(g.time.ns() - epoch.0);
     }
     Ok(SensorFile {
@@ -567,7 +606,7 @@ fn telemetry_star(
         c.record();
         let parsed = (|| -> Result<StarFrame, Fault> {
             let f = fields(l, width)?;
-            let t = clock.read(f[0])?.0 - run_epoch.0;
+            let t = mission(clock.read(f[0])?.0, run_epoch, "time")?;
             let status = if with_status {
                 f[width - 1]
                     .parse::<StarStatus>()

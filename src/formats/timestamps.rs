@@ -136,6 +136,12 @@ fn ends_with_leap_second(day: i64) -> bool {
     }
 }
 
+/// The first calendar year a stamp may have.
+pub const FIRST_YEAR: i64 = 1900;
+/// The last calendar year a stamp may have: 1900–2150 keeps every difference of two stamps,
+/// and a stamp plus a day, inside the `i64` nanosecond count (±292 years).
+pub const LAST_YEAR: i64 = 2150;
+
 /// An instant on the TAI scale: nanoseconds since 1970-01-01T00:00:00 TAI.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct TaiNs(pub i64);
@@ -152,6 +158,9 @@ pub enum TimeError {
     /// More than nine decimals: finer than the nanosecond mission time counts.
     #[error("`{0}` has more than 9 decimals of a second")]
     Precision(String),
+    /// A year outside [`FIRST_YEAR`, `LAST_YEAR`].
+    #[error("`{0}` is outside the years {FIRST_YEAR}–{LAST_YEAR}")]
+    Year(String),
     /// A UTC stamp before 1972, when UTC had no whole-second offset from TAI.
     #[error("`{0}` is before 1972-01-01 UTC, where no leap-second offset is defined")]
     BeforeLeapSeconds(String),
@@ -223,6 +232,9 @@ pub fn parse_iso(text: &str, system: TimeSystem) -> Result<TaiNs, TimeError> {
         Some(f) => fraction_ns(f, text)?,
         None => 0,
     };
+    if !(FIRST_YEAR..=LAST_YEAR).contains(&year) {
+        return Err(TimeError::Year(text.to_string()));
+    }
     if !(1..=12).contains(&month)
         || day < 1
         || day > days_in_month(year, month)
@@ -390,6 +402,7 @@ mod tests {
             ("2003-10-01T00:00:00.1234567891", "more than 9 decimals"),
             ("1971-01-01T00:00:00Z", "before 1972"),
             ("2003-10-01T00:00:0x", "not an ISO-8601"),
+            ("9999-12-31T23:59:59", "outside the years 1900–2150"),
         ];
         for (text, want) in cases {
             let e = parse_iso(text, TimeSystem::Utc).unwrap_err().to_string();
