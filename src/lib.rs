@@ -26,6 +26,7 @@ pub mod pipeline;
 pub mod plot;
 pub mod product_files;
 pub mod product_stream;
+pub mod quest;
 pub mod recording;
 pub mod scenario;
 pub mod sim;

@@ -35,6 +35,8 @@ pub struct SpliceOutcome {
     pub method: Method,
     /// Both ends passed the consistency check (and a batch converged).
     pub consistent: bool,
+    /// The method converged (smoothers always do).
+    pub converged: bool,
     /// [`wire::splice_failure`] code.
     pub failure: u8,
     /// |R| per axis at the start and where the rows rejoin the EKF (−1: no check).
@@ -109,6 +111,7 @@ impl SegmentBuilder {
             rows: std::mem::take(&mut self.rows),
             method,
             consistent: c.consistent == 1,
+            converged: c.converged == 1,
             failure: c.failure,
             consistency: (c.consistency_start, c.consistency_end),
         }))
@@ -386,6 +389,7 @@ impl ProductAssembler {
                         wire::splice_failure::BUFFER => {
                             Some("longer than the batch buffer".to_string())
                         }
+                        _ if !o.converged => Some("did not converge".to_string()),
                         _ if !o.consistent => Some("inconsistent".to_string()),
                         _ => None,
                     })

@@ -147,14 +147,28 @@ fn bad_estimate_invocations_are_named() {
         &["estimate", "--data", "no/such/dir", "--method", "ekf6"],
         "no/such/dir/gyro.csv",
     );
-    // A corrupted record is reported with file, line and column.
+    // A corrupted record is reported with file, line and column: skipped by default, the
+    // end of the run under `--on-bad-record fail`.
     let gyro = data.join("gyro.csv");
     let text = std::fs::read_to_string(&gyro).unwrap();
     let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
     lines[100] = lines[100].replacen(",valid", ",bogus", 1);
     std::fs::write(&gyro, lines.join("\n") + "\n").unwrap();
+    let want = "gyro.csv:101: column `status`: unknown gyro status `bogus`";
+    let o = padstream(&["estimate", "--data", d, "--method", "ekf6"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains(want), "{stderr}");
     fails(
-        &["estimate", "--data", d, "--method", "ekf6"],
-        "gyro.csv:101: column `status`: unknown gyro status `bogus`",
+        &[
+            "estimate",
+            "--data",
+            d,
+            "--method",
+            "ekf6",
+            "--on-bad-record",
+            "fail",
+        ],
+        want,
     );
 }
