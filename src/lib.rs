@@ -13,6 +13,7 @@
 #![forbid(unsafe_code)]
 
 pub mod attitude;
+pub mod ephemeris;
 pub mod estimators;
 pub mod formats;
 pub mod gap_detector;
