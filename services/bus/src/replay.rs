@@ -207,7 +207,8 @@ fn write_send_log(path: &PathBuf, sends: &[(u64, i64, i64)]) -> Result<(), Strin
 /// A whole replay node: parses the command line, loads the run's telemetry, publishes
 /// `pick(telemetry)` on `topic` paced by mission time (with watermarks on
 /// `<stream>/watermark` if `watermarks`), ends it on `<stream>/end`, and prints the counters
-/// line. A recording source is replayed with `recorded(recording)`: the messages as recorded. The gyro and star replays are this with their own topic and messages.
+/// line. A recording source is replayed with `recorded(recording)`: the messages as recorded.
+/// The gyro and star replays are this with their own topic and messages.
 pub fn replay_node<T: Replayed>(
     name: &str,
     topic: Topic,
