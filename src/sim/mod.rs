@@ -11,6 +11,7 @@ pub mod gyro;
 pub mod orbit;
 pub mod quadrature;
 pub mod star;
+pub mod star_tracker;
 pub mod truth;
 
 use nalgebra::Vector3;
