@@ -118,12 +118,23 @@ pub fn load_source_reported(
         Source::Files(paths) => paths,
         Source::Recording(path) => {
             let r = Recording::read(path)?;
+            let (gyro_wire, star_wire) = (r.gyro(), r.stars());
             let data = SimData {
-                gyro: r.gyro().iter().filter_map(gyro_from_wire).collect(),
-                stars: r.stars().iter().filter_map(star_from_wire).collect(),
+                gyro: gyro_wire.iter().filter_map(gyro_from_wire).collect(),
+                stars: star_wire.iter().filter_map(star_from_wire).collect(),
                 truth: Vec::new(),
                 starless: Vec::new(),
             };
+            // The replays send recorded messages verbatim and the filter rejects and counts
+            // the invalid ones; here they are left out of the summary's data, and said so.
+            let left_out = gyro_wire.len() - data.gyro.len() + star_wire.len() - data.stars.len();
+            if left_out > 0 {
+                tracing::warn!(
+                    recording = %path.display(),
+                    left_out,
+                    "recorded messages that are not valid samples or frames"
+                );
+            }
             return Ok((data, r.header.epoch, Vec::new()));
         }
     };

@@ -32,17 +32,23 @@ fn recording_launch(dir: &Path) -> std::path::PathBuf {
     path
 }
 
-#[test]
-fn record_then_replay_reproduces_the_product() {
-    let dir = tempfile::tempdir().unwrap();
-    let launch = recording_launch(dir.path());
-    let run = dir.path().join("run");
+/// Launches the sample run with a recorder into `dir/run`; returns that directory.
+fn recorded_run(dir: &Path) -> std::path::PathBuf {
+    let launch = recording_launch(dir);
+    let run = dir.join("run");
     success(padstream_env(&[
         "launch",
         launch.to_str().unwrap(),
         "--out",
         run.to_str().unwrap(),
     ]));
+    run
+}
+
+#[test]
+fn record_then_replay_reproduces_the_product() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = recorded_run(dir.path());
     let file = run.join("recording.padrec");
     let rec = Recording::read(&file).unwrap();
     // Every topic of the run, each message once: the replays' and the EKF's counts.
@@ -82,14 +88,7 @@ fn record_then_replay_reproduces_the_product() {
 #[test]
 fn a_recording_of_another_version_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let launch = recording_launch(dir.path());
-    let run = dir.path().join("run");
-    success(padstream_env(&[
-        "launch",
-        launch.to_str().unwrap(),
-        "--out",
-        run.to_str().unwrap(),
-    ]));
+    let run = recorded_run(dir.path());
     let mut bytes = std::fs::read(run.join("recording.padrec")).unwrap();
     bytes[8..12].copy_from_slice(&2u32.to_le_bytes());
     let other = dir.path().join("v2.padrec");

@@ -547,7 +547,18 @@ fn telemetry_gyro(
 }
 
 /// The quaternion columns and their order for a declaration.
-fn quaternion_columns(scalar_first: bool) -> &'static str {
+/// The star file's sigma columns for `sigma = per_axis` or `cross_boresight`.
+pub fn sigma_columns(per_axis: bool) -> &'static [&'static str] {
+    if per_axis {
+        &["sigma_x", "sigma_y", "sigma_z"]
+    } else {
+        &["sigma_cross", "sigma_boresight"]
+    }
+}
+
+/// The star file's quaternion columns, in file order, for `quaternion = scalar_first` or
+/// `scalar_last`.
+pub fn quaternion_columns(scalar_first: bool) -> &'static str {
     if scalar_first {
         "qs,qx,qy,qz"
     } else {
@@ -572,11 +583,7 @@ fn telemetry_star(
     )? == "body_to_inertial";
     let per_axis = declared(s, file, "sigma", &["per_axis", "cross_boresight"])? == "per_axis";
     let sigma_scale = unit_scale(declared(s, file, "sigma_unit", &["rad", "arcsec"])?);
-    let sigma_columns: &[&str] = if per_axis {
-        &["sigma_x", "sigma_y", "sigma_z"]
-    } else {
-        &["sigma_cross", "sigma_boresight"]
-    };
+    let sigma_columns = sigma_columns(per_axis);
     let base = format!(
         "time,{},{}",
         quaternion_columns(scalar_first),

@@ -5,6 +5,7 @@
 use std::fmt::Write as _;
 
 use crate::attitude::to_wire;
+use crate::formats::sensor_input::{quaternion_columns, sigma_columns};
 use crate::formats::timestamps::{TaiNs, TimeSystem, format_tai, format_utc};
 use crate::telemetry::{GyroSample, StarFrame, StarReading};
 
@@ -214,16 +215,9 @@ pub fn export_star(
         "# sigma_unit = {}",
         if layout.sigma_arcsec { "arcsec" } else { "rad" }
     );
-    let q_cols = if layout.scalar_first {
-        "qs,qx,qy,qz"
-    } else {
-        "qx,qy,qz,qs"
-    };
-    let s_cols = if layout.cross_boresight {
-        "sigma_cross,sigma_boresight"
-    } else {
-        "sigma_x,sigma_y,sigma_z"
-    };
+    // The reader's column names, so that what is written is what is read.
+    let q_cols = quaternion_columns(layout.scalar_first);
+    let s_cols = sigma_columns(!layout.cross_boresight).join(",");
     let _ = writeln!(out, "time,{q_cols},{s_cols},status");
     let scale = if layout.sigma_arcsec {
         1.0 / ARCSEC
