@@ -23,6 +23,7 @@ fn bench(c: &mut Criterion) {
     let star = StarMeasurement {
         attitude: padstream::attitude::rotq(&Vector3::new(0.1, 0.2, 0.3)),
         sigma_rad: Vector3::new(1.32, 1.32, 19.0) * ARCSEC,
+        stars: 0,
     };
     let rate = Vector3::new(0.02, -0.01, 223.45) * ARCSEC;
     let mut ekf = Ekf::<C15>::new(MissionTime(0), &star, tuning);

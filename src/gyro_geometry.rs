@@ -10,6 +10,10 @@
 //! no body increment and is flagged invalid.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use padstream_messages::GyroStatus;
+
+use crate::telemetry::GyroSample;
+use crate::time::MissionTime;
 
 /// The input axes of a gyro package, unit vectors in the body frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -163,8 +167,77 @@ pub struct Combined {
     pub noise_gain: Vector3<f64>,
 }
 
+/// One sample of a gyro package: each gyro's angle increment over `[time, time + interval]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxesSample {
+    /// Start of the interval (mission time).
+    pub time: MissionTime,
+    /// Per-stream sequence number.
+    pub seq: u64,
+    /// Length of the interval, ns.
+    pub interval_ns: i64,
+    /// Each gyro's measured angle increment about its input axis, rad.
+    pub increments_rad: Vec<f64>,
+    /// Each gyro's status: an `invalid` gyro (failed, or excluded by command) is not used.
+    pub status: Vec<GyroStatus>,
+}
+
+impl Mounting {
+    /// The body-frame sample of a package sample, and the gyros it used (bit mask): the
+    /// least-squares increment of the valid gyros, or, with fewer than three spanning the body
+    /// frame, a sample flagged `invalid` with a zero increment (the filter coasts over it).
+    /// The simulator and the file reader both convert through here.
+    pub fn body_sample(&self, s: &AxesSample) -> (GyroSample, u8) {
+        let measured: Vec<Option<f64>> = s
+            .increments_rad
+            .iter()
+            .zip(&s.status)
+            .map(|(m, st)| (*st == GyroStatus::Valid).then_some(*m))
+            .collect();
+        let valid = measured
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| m.is_some_and(f64::is_finite))
+            .fold(0u8, |mask, (i, _)| mask | (1 << i));
+        let (angle_increment_rad, status) = match self.combine(&measured) {
+            Ok(c) => (c.dtheta, GyroStatus::Valid),
+            Err(_) => (Vector3::zeros(), GyroStatus::Invalid),
+        };
+        (
+            GyroSample {
+                time: s.time,
+                seq: s.seq,
+                interval_ns: s.interval_ns,
+                angle_increment_rad,
+                status,
+            },
+            valid,
+        )
+    }
+}
+
+impl std::fmt::Display for AxisSwitch {
+    /// `t = 2900.000 s: gyros 1 2 3 4 → 1 2 3`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let list = |mask: u8| {
+            (0..8)
+                .filter(|i| mask & (1 << i) != 0)
+                .map(|i| (i + 1).to_string())
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        write!(
+            f,
+            "t = {:.3} s: gyros {} → {}",
+            self.time_ns as f64 * 1e-9,
+            list(self.from),
+            list(self.to)
+        )
+    }
+}
+
 /// A change of the gyros in use, as reported.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub struct AxisSwitch {
     /// The first sample (mission time, ns) with the new set.
     pub time_ns: i64,
@@ -193,7 +266,6 @@ impl SwitchLog {
                     from,
                     to: used,
                 };
-                tracing::info!(time_ns, from, to = used, "gyro axes in use changed");
                 self.switches.push(s);
                 Some(s)
             }

@@ -33,6 +33,7 @@ pub mod recording;
 pub mod scenario;
 pub mod sim;
 pub mod splice_engine;
+pub mod star_vectors;
 pub mod streaming;
 pub mod tables;
 pub mod telemetry;

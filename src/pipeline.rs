@@ -122,8 +122,7 @@ pub fn load_source_reported(
             let data = SimData {
                 gyro: gyro_wire.iter().filter_map(gyro_from_wire).collect(),
                 stars: star_wire.iter().filter_map(star_from_wire).collect(),
-                truth: Vec::new(),
-                starless: Vec::new(),
+                ..SimData::default()
             };
             // The replays send recorded messages verbatim and the filter rejects and counts
             // the invalid ones; here they are left out of the summary's data, and said so.
@@ -145,6 +144,9 @@ pub fn load_source_reported(
             stars: d.stars,
             truth: d.truth.unwrap_or_default(),
             starless: d.starless.unwrap_or_default(),
+            quest: d.quest,
+            gyro_switches: d.gyro_switches,
+            ..SimData::default()
         },
         d.epoch.unwrap_or_default(),
         d.inputs,
@@ -354,6 +356,8 @@ pub fn write_summary(
         "splice": launch.splices().then(|| launch.splice.splice.method.to_string()),
         "gyro_samples": data.gyro.len(),
         "star_frames": data.stars.len(),
+        "quest": data.quest,
+        "gyro_switches": data.gyro_switches,
         "product_rows": rows.len(),
         "rows_by_source": {
             "ekf": count(|s| *s == RowSource::Ekf),

@@ -11,13 +11,101 @@ use nalgebra::Vector3;
 use padstream_messages::StarStatus;
 use serde::{Deserialize, Serialize};
 
+use crate::attitude::{Quat, attitude_matrix, rotq};
+use crate::ephemeris::Exclusion;
+use crate::formats::timestamps::{TimeSystem, parse_iso};
+use crate::gyro_geometry::Mounting;
 use crate::gyro_model::{GyroCalibration, GyroNoise};
-use crate::sim::SimConfig;
+use crate::sim::blinding::{Geometry, geometric_starless};
 use crate::sim::body_motion::{AxisSlew, Jitter, JitterMode};
 use crate::sim::orbit::{AngleOscillation, OrbitConfig, OrbitMotion};
+use crate::sim::star_tracker::{StarCatalog, StarTracker};
 use crate::sim::truth::TruthModel;
+use crate::sim::{GyroAxesModel, SimConfig, StarVectorModel};
+use crate::star_vectors::MAX_STARS_PER_FRAME;
 use crate::telemetry::StarlessInterval;
 use crate::time::MissionTime;
+
+fn check_axes(a: &GyroAxesConfig, errors: &GyroErrorsConfig, duration: f64) -> Check {
+    if *errors != GyroErrorsConfig::default() {
+        return Err(problem(
+            "gyro.errors",
+            "body-frame errors do not apply to a `[gyro.axes]` package: give each gyro's \
+             `bias` and `scale_factor` there",
+        ));
+    }
+    let n = a
+        .mounting()
+        .map_err(|e| problem("gyro.axes", e))?
+        .axes()
+        .len();
+    for (key, v) in [("bias", &a.bias), ("scale_factor", &a.scale_factor)] {
+        if !v.is_empty() && v.len() != n {
+            return Err(problem(
+                format!("gyro.axes.{key}"),
+                format!("{} values for {n} gyros", v.len()),
+            ));
+        }
+        each(&format!("gyro.axes.{key}"), v, finite)?;
+    }
+    if let Some(k) = a.scale_factor.iter().find(|k| k.abs() >= 0.1) {
+        return Err(problem(
+            "gyro.axes.scale_factor",
+            format!("|{k}| is not a gyro calibration error (limit 0.1)"),
+        ));
+    }
+    for (i, x) in a.exclude.iter().enumerate() {
+        let key = |k: &str| format!("gyro.axes.exclude[{i}].{k}");
+        if !(1..=n as u32).contains(&x.axis) {
+            return Err(problem(key("axis"), format!("must lie in 1..={n}")));
+        }
+        non_negative(&key("start"), x.start)?;
+        if let Some(end) = x.end {
+            finite(&key("end"), end)?;
+            if end <= x.start {
+                return Err(problem(key("end"), "must be after `start`"));
+            }
+        }
+        if x.start >= duration {
+            return Err(problem(key("start"), "is after the end of the run"));
+        }
+    }
+    Ok(())
+}
+
+fn check_tracker(t: &TrackerConfig) -> Check {
+    positive("star.tracker.fov_half_angle", t.fov_half_angle)?;
+    if t.fov_half_angle >= std::f64::consts::FRAC_PI_2 {
+        return Err(problem(
+            "star.tracker.fov_half_angle",
+            "must be below π/2 (a star tracker, not a hemisphere)",
+        ));
+    }
+    if !(2..=MAX_STARS_PER_FRAME as u32).contains(&t.max_stars) {
+        return Err(problem(
+            "star.tracker.max_stars",
+            format!("must lie in 2..={MAX_STARS_PER_FRAME}"),
+        ));
+    }
+    positive("star.tracker.centroid_sigma", t.centroid_sigma)?;
+    finite("star.tracker.magnitude_limit", t.magnitude_limit)?;
+    finite("star.tracker.reference_magnitude", t.reference_magnitude)?;
+    finite("star.tracker.brightest", t.brightest)?;
+    finite("star.tracker.faintest", t.faintest)?;
+    if t.faintest < t.brightest {
+        return Err(problem(
+            "star.tracker.faintest",
+            "must not be brighter (smaller) than `brightest`",
+        ));
+    }
+    if !(1..=1_000_000).contains(&t.catalog_stars) {
+        return Err(problem(
+            "star.tracker.catalog_stars",
+            "must lie in 1..=1000000",
+        ));
+    }
+    Ok(())
+}
 
 /// The built-in default scenario (`launch/scenarios/nominal.toml`).
 pub const DEFAULT_SCENARIO_TOML: &str = include_str!("../launch/scenarios/nominal.toml");
@@ -123,6 +211,79 @@ pub struct GyroConfig {
     /// Random noise (absent: none).
     #[serde(default)]
     pub noise: GyroNoise,
+    /// A package of single-axis gyros on skewed axes instead of a body-aligned triad.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axes: Option<GyroAxesConfig>,
+}
+
+/// The named gyro layouts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AxesLayout {
+    /// ICESat-like: four gyros on a pyramid about body x, 54.7° from it, 90° apart
+    /// ([`Mounting::skewed_four`]).
+    SkewedFour,
+    /// Three gyros on body x, y, z.
+    Orthogonal,
+}
+
+/// `[gyro.axes]`: single-axis gyros on input axes fixed in the body frame, each measuring the
+/// projection of the body rotation with its own errors and the `[gyro.noise]` noise; the body
+/// increment is their least-squares combination. Body-frame `[gyro.errors]` do not apply.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GyroAxesConfig {
+    /// A named layout, or ...
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub layout: Option<AxesLayout>,
+    /// ... the input axes, 3 or 4 unit vectors in the body frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub directions: Option<Vec<[f64; 3]>>,
+    /// Initial bias of each gyro, rad/s (absent: zero).
+    #[serde(default)]
+    pub bias: Vec<f64>,
+    /// Scale factor error of each gyro, dimensionless (absent: zero).
+    #[serde(default)]
+    pub scale_factor: Vec<f64>,
+    /// Gyros taken out of use for a while (their samples flagged invalid).
+    #[serde(default)]
+    pub exclude: Vec<AxisExclusionConfig>,
+}
+
+/// `[[gyro.axes.exclude]]`: gyro `axis` (1-based) is flagged invalid from `start` to `end`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AxisExclusionConfig {
+    /// Which gyro, 1-based.
+    pub axis: u32,
+    /// From, s of mission time.
+    pub start: f64,
+    /// Until (exclusive), s of mission time; absent: the end of the run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub end: Option<f64>,
+}
+
+impl GyroAxesConfig {
+    /// The input axes (named layout, or the directions normalised).
+    pub fn mounting(&self) -> Result<Mounting, String> {
+        match (&self.layout, &self.directions) {
+            (Some(AxesLayout::SkewedFour), None) => Ok(Mounting::skewed_four()),
+            (Some(AxesLayout::Orthogonal), None) => Ok(Mounting::orthogonal()),
+            (None, Some(d)) => {
+                let mut axes = Vec::with_capacity(d.len());
+                for (i, a) in d.iter().enumerate() {
+                    let v = Vector3::from(*a);
+                    let n = v.norm();
+                    if !n.is_finite() || (n - 1.0).abs() > 1e-6 {
+                        return Err(format!("axis {} has norm {n}, not 1", i + 1));
+                    }
+                    axes.push(v / n);
+                }
+                Mounting::new(axes).map_err(|e| e.to_string())
+            }
+            _ => Err("give either `layout` or `directions`".into()),
+        }
+    }
 }
 
 /// `[gyro.errors]`: bias, scale factors, misalignments.
@@ -149,16 +310,78 @@ impl GyroErrorsConfig {
 }
 
 /// `[star]`: the star tracker.
+///
+/// Two forms: attitude frames with a fixed per-axis `sigma` (the dissertation's model), or,
+/// with a `[star.tracker]` table, star vectors of a synthetic catalog solved by QUEST, whose
+/// sigma follows from the stars seen. Exactly one of `sigma` and `tracker` is given.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StarConfig {
     /// Frame interval, s (1 Hz: 1.0); at least the gyro interval.
     pub period: f64,
-    /// Measurement 1-sigma about body x, y, z (roll, pitch, boresight), rad.
-    pub sigma: [f64; 3],
+    /// Attitude form: measurement 1-sigma about body x, y, z (roll, pitch, boresight), rad.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma: Option<[f64; 3]>,
     /// Probability that a frame is not delivered at all (a dropout), per frame.
     #[serde(default)]
     pub dropout_probability: f64,
+    /// The tracker's mounting: the rotation from the body frame to the tracker frame as a
+    /// rotation vector, rad (zero: aligned). The boresight is the tracker's +z axis.
+    #[serde(default)]
+    pub mounting: [f64; 3],
+    /// Sun and Moon exclusion: frames are flagged blind where the geometry says so.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exclusion: Option<ExclusionConfig>,
+    /// Star-vector form: the tracker and its catalog.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracker: Option<TrackerConfig>,
+}
+
+impl StarConfig {
+    /// The rotation from the body frame to the tracker frame.
+    pub fn mounting_rotation(&self) -> Quat {
+        rotq(&Vector3::from(self.mounting))
+    }
+
+    /// The boresight (tracker +z) in the body frame.
+    pub fn boresight(&self) -> Vector3<f64> {
+        attitude_matrix(&self.mounting_rotation()).transpose() * Vector3::z()
+    }
+}
+
+/// `[star.exclusion]`: half-angles about the boresight within which the Sun or the Moon blinds
+/// the tracker (a body behind the Earth does not), rad. The Sun and Moon come from the
+/// low-precision ephemerides of `ephemeris`, the spacecraft position from the circular orbit of
+/// `[orbit]`, the calendar from `epoch`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExclusionConfig {
+    /// Sun exclusion half-angle, rad.
+    pub sun: f64,
+    /// Moon exclusion half-angle, rad.
+    pub moon: f64,
+}
+
+/// `[star.tracker]`: a star tracker that reports catalog stars (sim::star_tracker).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackerConfig {
+    /// Half-angle of the circular field of view, rad.
+    pub fov_half_angle: f64,
+    /// Stars reported per frame at most, the brightest (2 to 16).
+    pub max_stars: u32,
+    /// Faintest magnitude detected.
+    pub magnitude_limit: f64,
+    /// Centroid 1-sigma of a star of `reference_magnitude`, rad.
+    pub centroid_sigma: f64,
+    /// The magnitude `centroid_sigma` is given for.
+    pub reference_magnitude: f64,
+    /// Catalog stars over the whole sky (uniform; drawn from the scenario seed).
+    pub catalog_stars: u32,
+    /// Catalog magnitudes are uniform in `[brightest, faintest]`.
+    pub brightest: f64,
+    /// See `brightest`.
+    pub faintest: f64,
 }
 
 /// Why the tracker is blind in a `[[starless]]` interval.
@@ -430,6 +653,9 @@ impl Scenario {
         for (i, &v) in g.errors.misalignment.iter().enumerate() {
             calibration_limit(&format!("gyro.errors.misalignment[{i}]"), v)?;
         }
+        if let Some(a) = &g.axes {
+            check_axes(a, &g.errors, self.duration)?;
+        }
         non_negative("gyro.noise.angle_white_noise", g.noise.angle_white_noise)?;
         non_negative("gyro.noise.angle_random_walk", g.noise.angle_random_walk)?;
         non_negative("gyro.noise.rate_random_walk", g.noise.rate_random_walk)?;
@@ -443,7 +669,35 @@ impl Scenario {
                 "must not be shorter than gyro.period (one frame per gyro interval at most)",
             ));
         }
-        each("star.sigma", &s.sigma, positive)?;
+        match (&s.sigma, &s.tracker) {
+            (Some(sigma), None) => each("star.sigma", sigma, positive)?,
+            (None, Some(t)) => check_tracker(t)?,
+            (Some(_), Some(_)) => {
+                return Err(problem(
+                    "star.sigma",
+                    "give either `sigma` (attitude frames) or `[star.tracker]` (star vectors), \
+                     not both",
+                ));
+            }
+            (None, None) => {
+                return Err(problem(
+                    "star.sigma",
+                    "missing: give `sigma` (attitude frames) or `[star.tracker]` (star vectors)",
+                ));
+            }
+        }
+        each("star.mounting", &s.mounting, finite)?;
+        if let Some(x) = &s.exclusion {
+            for (key, v) in [
+                ("star.exclusion.sun", x.sun),
+                ("star.exclusion.moon", x.moon),
+            ] {
+                non_negative(key, v)?;
+                if v >= std::f64::consts::PI {
+                    return Err(problem(key, format!("{v} rad is not below π")));
+                }
+            }
+        }
         let p = s.dropout_probability;
         if !(0.0..=1.0).contains(&p) {
             return Err(problem(
@@ -532,7 +786,76 @@ impl Scenario {
             slews,
             jitter,
         );
-        let starless = self.starless_intervals();
+        let mut starless = self.starless_intervals();
+        let star = &self.star;
+        if let Some(x) = &star.exclusion {
+            let epoch =
+                parse_iso(&self.epoch, TimeSystem::Tai).map_err(|e| ScenarioError::Invalid {
+                    file: self.origin.clone(),
+                    key: "epoch".into(),
+                    reason: e.to_string(),
+                })?;
+            let geometry = Geometry {
+                truth: &truth,
+                orbit: &self.orbit,
+                epoch,
+                boresight: star.boresight(),
+                exclusion: Exclusion {
+                    sun_rad: x.sun,
+                    moon_rad: x.moon,
+                },
+            };
+            starless.extend(geometric_starless(
+                &geometry,
+                ns(star.period),
+                ns(self.duration),
+            ));
+            starless.sort_by_key(|g| g.start);
+        }
+        let star_vectors = star.tracker.map(|t| StarVectorModel {
+            catalog: StarCatalog::generate(
+                self.seed,
+                t.catalog_stars as usize,
+                t.brightest,
+                t.faintest,
+            ),
+            tracker: StarTracker {
+                boresight: star.boresight(),
+                fov_half_angle_rad: t.fov_half_angle,
+                max_stars: t.max_stars as usize,
+                magnitude_limit: t.magnitude_limit,
+                centroid_sigma_rad: t.centroid_sigma,
+                reference_magnitude: t.reference_magnitude,
+            },
+        });
+        let gyro_axes = match &self.gyro.axes {
+            Some(a) => {
+                let mounting = a.mounting().map_err(|reason| ScenarioError::Invalid {
+                    file: self.origin.clone(),
+                    key: "gyro.axes".into(),
+                    reason,
+                })?;
+                let n = mounting.axes().len();
+                let or_zero = |v: &Vec<f64>| {
+                    if v.is_empty() {
+                        vec![0.0; n]
+                    } else {
+                        v.clone()
+                    }
+                };
+                Some(GyroAxesModel {
+                    mounting,
+                    bias: or_zero(&a.bias),
+                    scale_factor: or_zero(&a.scale_factor),
+                    exclusions: a
+                        .exclude
+                        .iter()
+                        .map(|x| (x.axis as usize - 1, ns(x.start), x.end.map_or(i64::MAX, ns)))
+                        .collect(),
+                })
+            }
+            None => None,
+        };
         Ok(SimConfig {
             seed: self.seed,
             duration_ns: ns(self.duration),
@@ -541,7 +864,9 @@ impl Scenario {
             truth,
             calibration: self.gyro.errors.calibration(),
             noise: self.gyro.noise,
-            star_sigma: Vector3::from(self.star.sigma),
+            gyro_axes,
+            star_sigma: star.sigma.map_or_else(Vector3::zeros, Vector3::from),
+            star_vectors,
             dropout_probability: self.star.dropout_probability,
             starless,
         })

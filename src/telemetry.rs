@@ -35,6 +35,9 @@ pub struct StarMeasurement {
     pub attitude: Quat,
     /// 1-sigma of the measurement error about body x, y, z (roll, pitch, yaw = boresight), rad.
     pub sigma_rad: Vector3<f64>,
+    /// Stars the attitude was solved from (0: not known, e.g. a tracker that reports only
+    /// its quaternion).
+    pub stars: u16,
 }
 
 /// What a star-tracker frame holds: a measurement, or the reason it has none.

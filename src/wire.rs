@@ -38,16 +38,16 @@ pub fn gyro_from_wire(m: &wire::GyroSample) -> Option<GyroSample> {
 
 /// The bus form of a star frame (zeros in the attitude fields of a blind frame).
 pub fn star_to_wire(f: &StarFrame) -> wire::StarFrame {
-    let (quaternion, sigma_rad) = match &f.reading {
-        StarReading::Valid(m) => (to_wire(&m.attitude), m.sigma_rad.into()),
-        StarReading::Blind(_) => ([0.0; 4], [0.0; 3]),
+    let (quaternion, sigma_rad, star_count) = match &f.reading {
+        StarReading::Valid(m) => (to_wire(&m.attitude), m.sigma_rad.into(), m.stars),
+        StarReading::Blind(_) => ([0.0; 4], [0.0; 3], 0),
     };
     wire::StarFrame {
         time_ns: f.time.ns(),
         seq: f.seq,
         quaternion,
         sigma_rad,
-        star_count: 0,
+        star_count,
         status: f.status().code(),
         _reserved: [0; 5],
     }
@@ -60,6 +60,7 @@ pub fn star_from_wire(m: &wire::StarFrame) -> Option<StarFrame> {
         StarReading::Valid(StarMeasurement {
             attitude: from_wire(m.quaternion, wire::QUATERNION_NORM_TOLERANCE).ok()?,
             sigma_rad: Vector3::from(m.sigma_rad),
+            stars: m.star_count,
         })
     } else {
         StarReading::Blind(status)

@@ -84,11 +84,12 @@ fn every_scenario_loads_runs_and_matches_its_set_up() {
             frames_due,
             "{label}"
         );
-        // Blind frames: one per second of each starless interval, with its cause.
+        // Blind frames: one per frame period of each starless interval, listed or from the
+        // exclusion geometry, with its cause.
         let mut expected_blind: BTreeMap<&'static str, u64> = BTreeMap::new();
-        for gap in &s.starless {
-            *expected_blind.entry(gap.cause.status().name()).or_default() +=
-                ((gap.end - gap.start) / s.star.period).round() as u64;
+        for gap in &s.sim_config().unwrap().starless {
+            *expected_blind.entry(gap.cause.name()).or_default() +=
+                ((gap.end.ns() - gap.start.ns()) as f64 / (s.star.period * 1e9)).round() as u64;
         }
         if s.star.dropout_probability == 0.0 {
             assert_eq!(f.blind, expected_blind, "{label}");
@@ -146,6 +147,10 @@ fn every_scenario_loads_runs_and_matches_its_set_up() {
                 "{label}: {ex:?}"
             );
             assert_eq!(sf, 2000.0, "{label}");
+        } else if s.gyro.axes.is_some() {
+            // A gyro package carries its errors per gyro; the body-frame ones are refused.
+            assert_eq!(ex, [0.0; 3], "{label}");
+            assert_eq!(sf, 0.0, "{label}");
         } else {
             assert_eq!(ex, [0.0; 3], "{label}");
             assert_eq!(sf, 1000.0, "{label}");

@@ -124,7 +124,7 @@ fn star_frame_errors_have_the_configured_sigma() {
         s.seed = seed;
         s.duration = 10_000.0;
         s.star.period = 0.1;
-        let sigma = Vector3::from(s.star.sigma);
+        let sigma = Vector3::from(s.star.sigma.expect("an attitude-frame scenario"));
         let mut sum_sq = Vector3::zeros();
         let mut sum = Vector3::zeros();
         let mut n = 0.0;

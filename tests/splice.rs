@@ -4,46 +4,11 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 
-use common::{SPLICING_NODES, ok, padstream};
+use common::{SPLICING_NODES, launched, offline, ok, padstream, summary};
 use serde_json::Value;
-
-fn summary(dir: &Path) -> Value {
-    let text = std::fs::read_to_string(dir.join("summary.json")).unwrap();
-    serde_json::from_str(&text).unwrap()
-}
-
-fn offline(launch: &Path, out: &Path) -> Vec<u8> {
-    ok(padstream(&[
-        "run",
-        "--offline",
-        launch.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]));
-    std::fs::read(out.join("product.csv")).unwrap()
-}
-
-fn launched(launch: &Path, out: &Path, speed: &str) -> Vec<u8> {
-    let o = Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args([
-            "launch",
-            launch.to_str().unwrap(),
-            "--speed",
-            speed,
-            "--start-delay",
-            "2",
-            "--out",
-        ])
-        .arg(out)
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
-    ok(o);
-    std::fs::read(out.join("product.csv")).unwrap()
-}
 
 /// The gaps of a summary as `(cause, start, end, state)`, the detector's decisions.
 fn decisions(s: &Value) -> Vec<(String, f64, f64, String)> {

@@ -340,6 +340,7 @@ mod tests {
         let star = StarMeasurement {
             attitude: rotq(&Vector3::new(0.1, 0.2, 0.3)),
             sigma_rad: Vector3::repeat(ARCSEC),
+            stars: 0,
         };
         let mut base = Ekf::<12>::new(MissionTime(0), &star, tuning);
         let c0 = Calibration::<12>::from_fn(|i, _| {

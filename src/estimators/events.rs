@@ -309,6 +309,7 @@ mod tests {
                 StarReading::Valid(StarMeasurement {
                     attitude: Quat::identity(),
                     sigma_rad: Vector3::repeat(1e-5),
+                    stars: 0,
                 })
             } else {
                 StarReading::Blind(StarStatus::Sun)

@@ -378,6 +378,7 @@ impl CsvRecord for StarFrame {
             StarReading::Valid(StarMeasurement {
                 attitude: quat_at(f, 2)?,
                 sigma_rad,
+                stars: 0,
             })
         } else {
             if let Some(i) = (2..9).find(|&i| !f[i].trim().is_empty()) {
@@ -579,6 +580,7 @@ mod tests {
                 reading: StarReading::Valid(StarMeasurement {
                     attitude: q,
                     sigma_rad: Vector3::new(6.4e-6, 6.4e-6, 9.2e-5),
+                    stars: 0,
                 }),
             },
             StarFrame {

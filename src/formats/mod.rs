@@ -6,7 +6,9 @@
 
 pub mod aem;
 pub mod csv;
+pub mod gyro_axes_file;
 pub mod sensor_input;
+pub mod star_vector_file;
 pub mod telemetry_dir;
 pub mod telemetry_export;
 pub mod timestamps;

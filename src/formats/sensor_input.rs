@@ -19,11 +19,14 @@ use padstream_messages::{GyroStatus, StarStatus};
 
 use crate::attitude::from_wire;
 use crate::formats::csv::{CsvRecord, FieldError, ReadError};
+use crate::formats::gyro_axes_file::parse_gyro_axes;
+use crate::formats::star_vector_file::parse_star_vectors;
 use crate::formats::timestamps::{TaiNs, TimeSystem, parse_iso, parse_seconds};
 use crate::formats::validation::{
     BadKind, Collector, DataLine, Fault, InputOptions, InputReport, Sections, check_order, fields,
     number, split_sections,
 };
+use crate::gyro_geometry::{AxesSample, AxisSwitch, SwitchLog};
 use crate::telemetry::{GyroSample, StarFrame, StarMeasurement, StarReading};
 use crate::time::{MissionTime, NS_PER_S};
 
@@ -57,7 +60,7 @@ fn read_bytes(path: &Path) -> Result<(Vec<u8>, String), ReadError> {
     Ok((bytes, file))
 }
 
-fn header_err(file: &str, line: usize, reason: String) -> ReadError {
+pub(crate) fn header_err(file: &str, line: usize, reason: String) -> ReadError {
     ReadError::Format {
         file: file.to_string(),
         line,
@@ -267,7 +270,7 @@ fn check_rate(g: &GyroSample, max: f64, column: &str) -> Result<(), Fault> {
 }
 
 /// A header declaration: `key = value` with the value one of `allowed`.
-fn declared<'a>(
+pub(crate) fn declared<'a>(
     s: &'a Sections<'_>,
     file: &str,
     key: &str,
@@ -298,14 +301,14 @@ fn declared<'a>(
 
 /// How a telemetry file stamps its records.
 #[derive(Debug, Clone, Copy)]
-struct Clock {
+pub(crate) struct Clock {
     system: TimeSystem,
     iso: bool,
     /// The declared epoch, if any (required for seconds).
     epoch: Option<TaiNs>,
 }
 
-fn clock(s: &Sections<'_>, file: &str) -> Result<Clock, ReadError> {
+pub(crate) fn clock(s: &Sections<'_>, file: &str) -> Result<Clock, ReadError> {
     let system: TimeSystem = declared(s, file, "time_system", &["TAI", "UTC"])?
         .parse()
         .map_err(|e: String| header_err(file, s.columns_line, e))?;
@@ -344,7 +347,7 @@ fn check_span(t: i64, column: &str) -> Result<(), Fault> {
 }
 
 /// Mission time `t − epoch`, if within [`MAX_MISSION_NS`].
-fn mission(t: i64, epoch: TaiNs, column: &str) -> Result<i64, Fault> {
+pub(crate) fn mission(t: i64, epoch: TaiNs, column: &str) -> Result<i64, Fault> {
     t.checked_sub(epoch.0)
         .filter(|m| m.unsigned_abs() <= MAX_MISSION_NS as u64)
         .ok_or_else(|| Fault::at(column, BadKind::Time, "more than 73 years from the epoch"))
@@ -352,7 +355,7 @@ fn mission(t: i64, epoch: TaiNs, column: &str) -> Result<i64, Fault> {
 
 impl Clock {
     /// The TAI instant of a time field (within the years 1900–2150).
-    fn read(&self, text: &str) -> Result<TaiNs, Fault> {
+    pub(crate) fn read(&self, text: &str) -> Result<TaiNs, Fault> {
         let bad = |e: crate::formats::timestamps::TimeError| {
             Fault::at("time", BadKind::Time, e.to_string())
         };
@@ -377,7 +380,7 @@ fn midnight(t: TaiNs) -> TaiNs {
     TaiNs(t.0.div_euclid(DAY) * DAY)
 }
 
-fn unit_scale(unit: &str) -> f64 {
+pub(crate) fn unit_scale(unit: &str) -> f64 {
     let arcsec = std::f64::consts::PI / (180.0 * 3600.0);
     match unit.split('/').next().unwrap_or("") {
         "deg" => std::f64::consts::PI / 180.0,
@@ -397,9 +400,9 @@ enum GyroMeasurement {
     Angle,
 }
 
-fn status_of(text: &str) -> Result<GyroStatus, Fault> {
+fn status_of(text: &str, column: &str) -> Result<GyroStatus, Fault> {
     text.parse::<GyroStatus>()
-        .map_err(|e| Fault::at("status", BadKind::Status, e.to_string()))
+        .map_err(|e| Fault::at(column, BadKind::Status, e.to_string()))
 }
 
 fn telemetry_gyro(
@@ -443,82 +446,125 @@ fn telemetry_gyro(
         GyroMeasurement::Angle => true,
         _ => declared(s, file, "time_tag", &["start", "end"])? == "start",
     };
-    let with_status = match s.columns {
-        "time,x,y,z" => false,
-        "time,x,y,z,status" => true,
-        other => {
-            return Err(header_err(
-                file,
-                s.columns_line,
-                format!(
-                    "missing header: expected the column line `time,x,y,z` or \
-                     `time,x,y,z,status`, found `{other}`"
-                ),
-            ));
-        }
+    // A gyro package declares its input axes; its columns are one per gyro.
+    let mounting =
+        match s.meta("gyro_axes") {
+            Some(text) => Some(parse_gyro_axes(text).map_err(|e| {
+                header_err(file, s.columns_line, format!("header `gyro_axes`: {e}"))
+            })?),
+            None => None,
+        };
+    let n = mounting.as_ref().map_or(3, |m| m.axes().len());
+    let (value_names, status_names): (Vec<String>, Vec<String>) = match &mounting {
+        Some(_) => (
+            (1..=n).map(|i| format!("g{i}")).collect(),
+            (1..=n).map(|i| format!("status_{i}")).collect(),
+        ),
+        None => (
+            ["x", "y", "z"].map(String::from).to_vec(),
+            vec!["status".to_string()],
+        ),
     };
-    let width = if with_status { 5 } else { 4 };
+    let base = format!("time,{}", value_names.join(","));
+    let with_status = if s.columns == base {
+        false
+    } else if s.columns == format!("{base},{}", status_names.join(",")) {
+        true
+    } else {
+        return Err(header_err(
+            file,
+            s.columns_line,
+            format!(
+                "missing header: expected the column line `{base}` or `{base},{}`, found `{}`",
+                status_names.join(","),
+                s.columns
+            ),
+        ));
+    };
+    let width = 1 + n + if with_status { status_names.len() } else { 0 };
     let mut c = Collector::new(file, options.on_bad_record, options.owned.gyro());
     // Absolute (TAI) samples first: the epoch may come from the first accepted record.
     let mut samples: Vec<GyroSample> = Vec::new();
+    let mut switches = SwitchLog::default();
     let mut last_time: Option<i64> = None;
-    let mut last_readout: Option<(i64, Vector3<f64>, GyroStatus)> = None;
-    let mut first_midnight: Option<TaiNs> = None;
+    let mut last_readout: Option<(i64, Vec<f64>, Vec<GyroStatus>)> = None;
     for l in &s.data {
         c.record();
-        let parsed = (|| -> Result<Option<GyroSample>, Fault> {
+        let parsed = (|| -> Result<Option<(GyroSample, Option<u8>)>, Fault> {
             let f = fields(l, width)?;
             let t = clock.read(f[0])?.0;
-            let v =
-                Vector3::new(number(f[1], "x")?, number(f[2], "y")?, number(f[3], "z")?) * scale;
-            let status = if with_status {
-                status_of(f[4])?
-            } else {
-                GyroStatus::Valid
-            };
+            let mut v = Vec::with_capacity(n);
+            for (i, name) in value_names.iter().enumerate() {
+                v.push(number(f[1 + i], name)? * scale);
+            }
+            let mut status = vec![GyroStatus::Valid; status_names.len()];
+            if with_status {
+                for (i, name) in status_names.iter().enumerate() {
+                    status[i] = status_of(f[1 + n + i], name)?;
+                }
+            }
             check_order(t, last_time, "time")?;
-            let sample = match measurement {
+            let readout_status = status.clone();
+            let (t0, interval_ns, dtheta, status) = match measurement {
                 GyroMeasurement::Angle => {
-                    let Some((t0, v0, s0)) = last_readout else {
+                    let Some((t0, v0, s0)) = last_readout.as_ref() else {
                         last_readout = Some((t, v, status));
                         last_time = Some(t);
                         return Ok(None);
                     };
-                    let worst = if s0 == GyroStatus::Valid { status } else { s0 };
+                    let worst: Vec<GyroStatus> = s0
+                        .iter()
+                        .zip(&status)
+                        .map(|(a, b)| if *a == GyroStatus::Valid { *b } else { *a })
+                        .collect();
+                    let d: Vec<f64> = v.iter().zip(v0).map(|(a, b)| a - b).collect();
+                    (*t0, t - *t0, d, worst)
+                }
+                GyroMeasurement::Increment | GyroMeasurement::Rate => {
+                    let d = if measurement == GyroMeasurement::Rate {
+                        v.iter().map(|x| x * (period_ns as f64 * 1e-9)).collect()
+                    } else {
+                        v.clone()
+                    };
+                    let t0 = if start_tagged { t } else { t - period_ns };
+                    (t0, period_ns, d, status.clone())
+                }
+            };
+            let (sample, axes) = match &mounting {
+                Some(m) => {
+                    let (g, used) = m.body_sample(&AxesSample {
+                        time: MissionTime(t0),
+                        seq: 0,
+                        interval_ns,
+                        increments_rad: dtheta,
+                        status,
+                    });
+                    (g, Some(used))
+                }
+                None => (
                     GyroSample {
                         time: MissionTime(t0),
                         seq: 0,
-                        interval_ns: t - t0,
-                        angle_increment_rad: v - v0,
-                        status: worst,
-                    }
-                }
-                GyroMeasurement::Increment | GyroMeasurement::Rate => {
-                    let dtheta = if measurement == GyroMeasurement::Rate {
-                        v * (period_ns as f64 * 1e-9)
-                    } else {
-                        v
-                    };
-                    GyroSample {
-                        time: MissionTime(if start_tagged { t } else { t - period_ns }),
-                        seq: 0,
-                        interval_ns: period_ns,
-                        angle_increment_rad: dtheta,
-                        status,
-                    }
-                }
+                        interval_ns,
+                        angle_increment_rad: Vector3::new(dtheta[0], dtheta[1], dtheta[2]),
+                        status: status[0],
+                    },
+                    None,
+                ),
             };
-            check_rate(&sample, options.max_rate_rad_s, "x")?;
+            check_rate(&sample, options.max_rate_rad_s, &value_names[0])?;
             last_time = Some(t);
             if measurement == GyroMeasurement::Angle {
-                last_readout = Some((t, v, status));
+                last_readout = Some((t, v, readout_status));
             }
-            Ok(Some(sample))
+            Ok(Some((sample, axes)))
         })();
         match parsed {
-            Ok(Some(g)) => {
+            Ok(Some((g, used))) => {
                 c.accept();
-                first_midnight.get_or_insert(midnight(TaiNs(g.time.ns())));
+                if let Some(used) = used {
+                    switches.note(g.time.ns(), used);
+                }
                 samples.push(g);
             }
             // The first readout of an angle file only starts the first interval.
@@ -539,10 +585,19 @@ fn telemetry_gyro(
         // Both are within 1900–2150 (the clock's bound), so this does not overflow.
         g.time = MissionTime(g.time.ns() - epoch.0);
     }
+    let mut report = c.finish();
+    report.gyro_switches = switches
+        .switches
+        .into_iter()
+        .map(|s| AxisSwitch {
+            time_ns: s.time_ns - epoch.0,
+            ..s
+        })
+        .collect();
     Ok(SensorFile {
         records: samples,
         epoch,
-        report: c.finish(),
+        report,
     })
 }
 
@@ -572,6 +627,18 @@ fn telemetry_star(
     options: &InputOptions,
     run_epoch: TaiNs,
 ) -> Result<SensorFile<StarFrame>, ReadError> {
+    // `form` is optional: files from before the star-vector form are attitude files.
+    match s.meta("form") {
+        None | Some("attitude") => {}
+        Some("vectors") => return parse_star_vectors(s, file, options, run_epoch),
+        Some(other) => {
+            return Err(header_err(
+                file,
+                s.columns_line,
+                format!("header `form`: `{other}` is not one of attitude | vectors"),
+            ));
+        }
+    }
     let clock = clock(s, file)?;
     let scalar_first =
         declared(s, file, "quaternion", &["scalar_last", "scalar_first"])? == "scalar_first";
@@ -665,6 +732,7 @@ fn telemetry_star(
                 StarReading::Valid(StarMeasurement {
                     attitude,
                     sigma_rad,
+                    stars: 0,
                 })
             } else {
                 if let Some(i) = values.iter().position(|v| !v.is_empty()) {

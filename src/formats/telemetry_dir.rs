@@ -10,13 +10,17 @@ use std::path::{Path, PathBuf};
 
 pub use crate::formats::csv::ReadError;
 use crate::formats::csv::{CsvWriter, FileMeta, read_csv};
+use crate::formats::gyro_axes_file::GyroAxesWriter;
 use crate::formats::sensor_input::{gyro_epoch, read_gyro_input, read_star_input};
+use crate::formats::star_vector_file::StarVectorWriter;
 use crate::formats::telemetry_export::{ExportLayout, export_gyro, export_star};
 use crate::formats::timestamps::epoch_label;
 use crate::formats::validation::{InputOptions, InputReport};
+use crate::gyro_geometry::AxisSwitch;
 use crate::offline::ProductRow;
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::Simulation;
+use crate::star_vectors::SolveCounts;
 use crate::telemetry::{GyroSample, StarFrame, StarlessInterval, TruthSample};
 
 /// Gyro samples.
@@ -83,6 +87,18 @@ fn join(values: impl IntoIterator<Item = f64>) -> String {
         .join(" ")
 }
 
+/// Where the gyro samples go: the simulator's body file or the package form.
+enum GyroOut {
+    Body(CsvWriter<BufWriter<File>>),
+    Axes(GyroAxesWriter<BufWriter<File>>),
+}
+
+/// Where the star frames go: the simulator's attitude file or the vector form.
+enum StarOut {
+    Frames(CsvWriter<BufWriter<File>>),
+    Vectors(StarVectorWriter<BufWriter<File>>),
+}
+
 /// Simulates `scenario` into `dir` (created if missing). `progress(done, total)` is called
 /// every few thousand gyro samples.
 pub fn write_simulation(
@@ -115,14 +131,45 @@ pub fn write_simulation(
         ],
         ..meta.clone()
     };
-    let starless = scenario.starless_intervals();
+    // Listed and geometry-driven alike.
+    let starless = config.starless.clone();
 
     let (gyro_path, gyro_out) = create(dir, GYRO_FILE)?;
     let (star_path, star_out) = create(dir, STAR_FILE)?;
     let (truth_path, truth_out) = create(dir, TRUTH_FILE)?;
     let (gaps_path, gaps_out) = create(dir, STARLESS_FILE)?;
-    let mut gyro_csv = CsvWriter::new::<GyroSample>(gyro_out, &meta).map_err(io_at(&gyro_path))?;
-    let mut star_csv = CsvWriter::new::<StarFrame>(star_out, &meta).map_err(io_at(&star_path))?;
+    // A gyro package's samples are written per gyro in the telemetry dialect's package form.
+    let mut gyro_file = match &config.gyro_axes {
+        Some(model) => GyroOut::Axes(
+            GyroAxesWriter::new(
+                gyro_out,
+                &scenario.epoch,
+                &model.mounting,
+                config.gyro_period_ns,
+                &meta.source,
+            )
+            .map_err(io_at(&gyro_path))?,
+        ),
+        None => {
+            GyroOut::Body(CsvWriter::new::<GyroSample>(gyro_out, &meta).map_err(io_at(&gyro_path))?)
+        }
+    };
+    // Star vectors are written in the telemetry dialect's vector form: the simulator dialect
+    // has attitude frames only.
+    let mut star_file = match &config.star_vectors {
+        Some(model) => StarOut::Vectors(
+            StarVectorWriter::new(
+                star_out,
+                &scenario.epoch,
+                model.tracker.max_stars,
+                &meta.source,
+            )
+            .map_err(io_at(&star_path))?,
+        ),
+        None => StarOut::Frames(
+            CsvWriter::new::<StarFrame>(star_out, &meta).map_err(io_at(&star_path))?,
+        ),
+    };
     let mut truth_csv =
         CsvWriter::new::<TruthSample>(truth_out, &truth_meta).map_err(io_at(&truth_path))?;
     let mut gaps_csv =
@@ -136,9 +183,19 @@ pub fn write_simulation(
     let mut summary = SimulationSummary::default();
     for epoch in sim {
         truth_csv.write(&epoch.truth).map_err(io_at(&truth_path))?;
-        gyro_csv.write(&epoch.gyro).map_err(io_at(&gyro_path))?;
+        match (&mut gyro_file, &epoch.gyro_axes) {
+            (GyroOut::Axes(w), Some(a)) => w.write(a),
+            (GyroOut::Body(w), _) => w.write(&epoch.gyro),
+            (GyroOut::Axes(_), None) => Ok(()),
+        }
+        .map_err(io_at(&gyro_path))?;
         if let Some(frame) = &epoch.star {
-            star_csv.write(frame).map_err(io_at(&star_path))?;
+            match (&mut star_file, &epoch.star_vectors) {
+                (StarOut::Vectors(w), Some(v)) => w.write(v),
+                (StarOut::Frames(w), _) => w.write(frame),
+                (StarOut::Vectors(_), None) => Ok(()),
+            }
+            .map_err(io_at(&star_path))?;
             if frame.status().is_valid() {
                 summary.star_valid += 1;
             } else {
@@ -152,8 +209,16 @@ pub fn write_simulation(
         }
     }
     progress(summary.gyro_samples, total);
-    gyro_csv.finish().map_err(io_at(&gyro_path))?;
-    star_csv.finish().map_err(io_at(&star_path))?;
+    match gyro_file {
+        GyroOut::Axes(w) => w.finish().map(drop),
+        GyroOut::Body(w) => w.finish().map(drop),
+    }
+    .map_err(io_at(&gyro_path))?;
+    match star_file {
+        StarOut::Vectors(w) => w.finish().map(drop),
+        StarOut::Frames(w) => w.finish().map(drop),
+    }
+    .map_err(io_at(&star_path))?;
     truth_csv.finish().map_err(io_at(&truth_path))?;
     gaps_csv.finish().map_err(io_at(&gaps_path))?;
     summary.files = vec![gyro_path, star_path, truth_path, gaps_path];
@@ -177,6 +242,10 @@ pub struct TelemetryData {
     pub true_calibration: Option<[f64; 9]>,
     /// What reading the gyro and the star file found (records, rejections).
     pub inputs: Vec<InputReport>,
+    /// What QUEST made of a star-vector file's frames.
+    pub quest: Option<SolveCounts>,
+    /// A gyro-package file's changes of the gyros in use.
+    pub gyro_switches: Vec<AxisSwitch>,
 }
 
 /// The files of a run's telemetry.
@@ -254,6 +323,8 @@ pub fn read_telemetry_files(
         truth,
         starless,
         true_calibration,
+        quest: stars.report.quest,
+        gyro_switches: gyro.report.gyro_switches.clone(),
         inputs: vec![gyro.report, stars.report],
     })
 }

@@ -11,6 +11,8 @@ use std::fmt;
 use serde::Serialize;
 
 use crate::formats::csv::ReadError;
+use crate::gyro_geometry::AxisSwitch;
+use crate::star_vectors::SolveCounts;
 
 /// What to do with a bad record.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -117,6 +119,8 @@ pub enum BadKind {
     DuplicateTime,
     /// A quaternion whose norm is off 1 by more than the tolerance.
     NonUnitQuaternion,
+    /// A star direction whose norm is off 1 by more than the tolerance.
+    NonUnitVector,
     /// A 1-sigma that is not positive.
     Sigma,
     /// A gyro rate above the configured limit.
@@ -139,6 +143,7 @@ impl BadKind {
             BadKind::TimeBackwards => "time_backwards",
             BadKind::DuplicateTime => "duplicate_time",
             BadKind::NonUnitQuaternion => "non_unit_quaternion",
+            BadKind::NonUnitVector => "non_unit_vector",
             BadKind::Sigma => "sigma",
             BadKind::AbsurdRate => "absurd_rate",
             BadKind::Status => "status",
@@ -209,6 +214,12 @@ pub struct InputReport {
     pub by_kind: BTreeMap<&'static str, u64>,
     /// The first [`REPORTED_RECORDS`] rejections.
     pub first: Vec<BadRecord>,
+    /// For a star-vector file, what QUEST made of the accepted frames.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub quest: Option<SolveCounts>,
+    /// For a gyro-package file, every change of the gyros in use (mission time).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub gyro_switches: Vec<AxisSwitch>,
 }
 
 impl InputReport {

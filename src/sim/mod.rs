@@ -6,6 +6,7 @@
 //! source, so the same seed gives the same bytes on every platform and another seed changes the
 //! noise but not the truth.
 
+pub mod blinding;
 pub mod body_motion;
 pub mod gyro;
 pub mod orbit;
@@ -19,11 +20,14 @@ use padstream_messages::GyroStatus;
 use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
 
+use crate::gyro_geometry::{AxesSample, AxisSwitch, Mounting, SwitchLog};
 use crate::gyro_model::{GyroCalibration, GyroNoise};
+use crate::star_vectors::{SolveCounts, StarVectorFrame, solve};
 use crate::telemetry::{GyroSample, StarFrame, StarlessInterval, TruthSample};
 use crate::time::MissionTime;
-use gyro::GyroErrorGenerator;
+use gyro::{AxesErrorGenerator, GyroErrorGenerator};
 use star::StarFrameGenerator;
+use star_tracker::{StarCatalog, StarTracker};
 use truth::TruthModel;
 
 /// Independent random streams of one seed.
@@ -33,6 +37,8 @@ enum Stream {
     Gyro = 1,
     StarNoise = 2,
     Dropout = 3,
+    StarVectors = 4,
+    GyroAxes = 5,
 }
 
 fn rng(seed: u64, stream: Stream) -> ChaCha20Rng {
@@ -59,16 +65,68 @@ pub struct SimConfig {
     pub calibration: GyroCalibration,
     /// The gyro's random noise.
     pub noise: GyroNoise,
-    /// Star-tracker 1-sigma per body axis, rad.
+    /// A package of single-axis gyros instead of the body triad (`calibration` unused).
+    pub gyro_axes: Option<GyroAxesModel>,
+    /// Star-tracker 1-sigma per body axis, rad (attitude frames; unused with `star_vectors`).
     pub star_sigma: Vector3<f64>,
+    /// The star-vector form: the tracker reports catalog stars and QUEST solves each frame.
+    pub star_vectors: Option<StarVectorModel>,
     /// Probability that a frame is not delivered at all.
     pub dropout_probability: f64,
     /// Intervals in which the tracker is blind.
     pub starless: Vec<StarlessInterval>,
 }
 
+/// A package of single-axis gyros on skewed axes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GyroAxesModel {
+    /// The input axes.
+    pub mounting: Mounting,
+    /// Initial bias of each gyro, rad/s.
+    pub bias: Vec<f64>,
+    /// Scale factor error of each gyro.
+    pub scale_factor: Vec<f64>,
+    /// `(gyro index, start ns, end ns)`: the gyro is flagged invalid in `[start, end)`.
+    pub exclusions: Vec<(usize, i64, i64)>,
+}
+
+impl GyroAxesModel {
+    fn status_at(&self, t_ns: i64) -> Vec<GyroStatus> {
+        (0..self.bias.len())
+            .map(|i| {
+                let out = self
+                    .exclusions
+                    .iter()
+                    .any(|&(axis, a, b)| axis == i && a <= t_ns && t_ns < b);
+                if out {
+                    GyroStatus::Invalid
+                } else {
+                    GyroStatus::Valid
+                }
+            })
+            .collect()
+    }
+}
+
+/// The per-axis state of a gyro-package simulation.
+#[derive(Debug, Clone)]
+struct AxesSim {
+    model: GyroAxesModel,
+    generator: AxesErrorGenerator,
+    switches: SwitchLog,
+}
+
+/// A star tracker that sees a catalog.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StarVectorModel {
+    /// The sky.
+    pub catalog: StarCatalog,
+    /// The tracker.
+    pub tracker: StarTracker,
+}
+
 /// What the simulator produces for one gyro epoch `t_k`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Epoch {
     /// The truth at `t_k`.
     pub truth: TruthSample,
@@ -76,6 +134,10 @@ pub struct Epoch {
     pub gyro: GyroSample,
     /// The star frame stamped in `[t_k, t_k + Δt)`, if one was emitted.
     pub star: Option<StarFrame>,
+    /// In the star-vector form, that frame's star vectors (`star` is their QUEST solution).
+    pub star_vectors: Option<StarVectorFrame>,
+    /// For a gyro package, the per-gyro sample `gyro` was combined from.
+    pub gyro_axes: Option<AxesSample>,
     /// The time stamp of a frame that was due in the interval but dropped out.
     pub dropped_star: Option<MissionTime>,
 }
@@ -91,6 +153,16 @@ pub struct SimData {
     pub truth: Vec<TruthSample>,
     /// The imposed starless intervals.
     pub starless: Vec<StarlessInterval>,
+    /// The star vectors `stars` were solved from (star-vector sources only).
+    pub star_vectors: Vec<StarVectorFrame>,
+    /// What QUEST made of the star vectors (star-vector sources only).
+    pub quest: Option<SolveCounts>,
+    /// The per-gyro samples `gyro` was combined from (gyro-package sources only).
+    pub gyro_axes: Vec<AxesSample>,
+    /// The package's input axes (gyro-package sources only).
+    pub gyro_mounting: Option<Mounting>,
+    /// Every change of the gyros in use (gyro-package sources only).
+    pub gyro_switches: Vec<AxisSwitch>,
 }
 
 /// An iterator over the epochs of a scenario.
@@ -100,6 +172,8 @@ pub struct Simulation {
     truth: TruthModel,
     gyro: GyroErrorGenerator,
     star: StarFrameGenerator,
+    star_vectors: Option<(StarVectorModel, ChaCha20Rng, SolveCounts)>,
+    axes: Option<AxesSim>,
     gyro_period_ns: i64,
     star_period_ns: i64,
     epochs: u64,
@@ -124,11 +198,31 @@ impl Simulation {
             rng(config.seed, Stream::StarNoise),
             rng(config.seed, Stream::Dropout),
         );
+        let star_vectors = config.star_vectors.map(|m| {
+            (
+                m,
+                rng(config.seed, Stream::StarVectors),
+                SolveCounts::default(),
+            )
+        });
+        let axes = config.gyro_axes.map(|model| AxesSim {
+            generator: AxesErrorGenerator::new(
+                model.mounting.axes().to_vec(),
+                model.bias.clone(),
+                model.scale_factor.clone(),
+                config.noise,
+                rng(config.seed, Stream::GyroAxes),
+            ),
+            model,
+            switches: SwitchLog::default(),
+        });
         Simulation {
             starless,
             truth: config.truth,
             gyro,
             star,
+            star_vectors,
+            axes,
             gyro_period_ns: config.gyro_period_ns,
             star_period_ns: config.star_period_ns,
             epochs: (config.duration_ns / config.gyro_period_ns) as u64,
@@ -141,6 +235,11 @@ impl Simulation {
     /// Number of gyro epochs (samples) in the whole run.
     pub fn epochs(&self) -> u64 {
         self.epochs
+    }
+
+    /// What QUEST has made of the frames so far (star-vector form only).
+    pub fn quest_counts(&self) -> Option<SolveCounts> {
+        self.star_vectors.as_ref().map(|v| v.2)
     }
 
     /// The true motion being simulated.
@@ -156,11 +255,20 @@ impl Simulation {
             stars: Vec::new(),
             truth: Vec::with_capacity(n),
             starless: self.starless.clone(),
+            ..SimData::default()
         };
-        for epoch in self {
+        let mut sim = self;
+        for epoch in sim.by_ref() {
             data.gyro.push(epoch.gyro);
             data.truth.push(epoch.truth);
             data.stars.extend(epoch.star);
+            data.star_vectors.extend(epoch.star_vectors);
+            data.gyro_axes.extend(epoch.gyro_axes);
+        }
+        data.quest = sim.star_vectors.map(|v| v.2);
+        if let Some(a) = sim.axes {
+            data.gyro_mounting = Some(a.model.mounting);
+            data.gyro_switches = a.switches.switches;
         }
         data
     }
@@ -178,26 +286,79 @@ impl Iterator for Simulation {
         let (t0, t1) = (t.as_secs_f64(), t_next.as_secs_f64());
         let dt = self.gyro_period_ns as f64 * 1e-9;
 
+        let increment = self.truth.sensed_increment(t0, t1);
+        let (truth_bias, gyro, gyro_axes) = match &mut self.axes {
+            None => {
+                let bias = self.gyro.bias();
+                let gyro = GyroSample {
+                    time: t,
+                    seq: self.k,
+                    interval_ns: self.gyro_period_ns,
+                    angle_increment_rad: self.gyro.measure(&increment, dt),
+                    status: GyroStatus::Valid,
+                };
+                (bias, gyro, None)
+            }
+            Some(a) => {
+                let status = a.model.status_at(t.ns());
+                // The body bias the filter sees: the used gyros' biases combined as their
+                // measurements are (it jumps when the set changes).
+                let bias = a
+                    .model
+                    .mounting
+                    .body_sample(&AxesSample {
+                        time: t,
+                        seq: self.k,
+                        interval_ns: 1,
+                        increments_rad: a.generator.bias().to_vec(),
+                        status: status.clone(),
+                    })
+                    .0
+                    .angle_increment_rad;
+                let sample = AxesSample {
+                    time: t,
+                    seq: self.k,
+                    interval_ns: self.gyro_period_ns,
+                    increments_rad: a.generator.measure(&increment, dt),
+                    status,
+                };
+                let (gyro, used) = a.model.mounting.body_sample(&sample);
+                a.switches.note(t.ns(), used);
+                (bias, gyro, Some(sample))
+            }
+        };
         let truth = TruthSample {
             time: t,
             attitude: self.truth.attitude(t0),
             body_rate_rad_s: self.truth.body_rate(t0),
-            bias_rad_s: self.gyro.bias(),
+            bias_rad_s: truth_bias,
         };
-        let increment = self.truth.sensed_increment(t0, t1);
-        let gyro = GyroSample {
-            time: t,
-            seq: self.k,
-            interval_ns: self.gyro_period_ns,
-            angle_increment_rad: self.gyro.measure(&increment, dt),
-            status: GyroStatus::Valid,
-        };
-        let (mut star, mut dropped_star) = (None, None);
+        let (mut star, mut dropped_star, mut star_vectors) = (None, None, None);
         if self.next_star_ns < t_next.ns() && self.next_star_ns < self.duration_ns {
             let ts = MissionTime(self.next_star_ns);
-            star = self.star.frame(ts, &self.truth.attitude(ts.as_secs_f64()));
+            let q = self.truth.attitude(ts.as_secs_f64());
+            star = self.star.frame(ts, &q);
             if star.is_none() {
                 dropped_star = Some(ts);
+            }
+            // The attitude generator still decides dropouts and blindness (and draws its
+            // noise: common random numbers); the tracker replaces the attitude by QUEST's.
+            if let (Some(frame), Some((model, rng, counts))) = (&mut star, &mut self.star_vectors) {
+                let status = frame.status();
+                let v = StarVectorFrame {
+                    time: ts,
+                    seq: frame.seq,
+                    status,
+                    stars: if status.is_valid() {
+                        model.tracker.observe(&model.catalog, &q, rng)
+                    } else {
+                        Vec::new()
+                    },
+                };
+                let (solved, how) = solve(&v);
+                counts.add(how);
+                *frame = solved;
+                star_vectors = Some(v);
             }
             self.next_star_ns += self.star_period_ns;
         }
@@ -206,6 +367,8 @@ impl Iterator for Simulation {
             truth,
             gyro,
             star,
+            star_vectors,
+            gyro_axes,
             dropped_star,
         })
     }

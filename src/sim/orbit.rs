@@ -11,7 +11,7 @@ use std::f64::consts::PI;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::attitude::{Axis, Quat, compose, elementary};
+use crate::attitude::{Axis, Quat, attitude_matrix, compose, elementary};
 use crate::units::{DAY_S, DEG};
 
 /// The nominal orbit (SI units; angles at mission time 0).
@@ -43,7 +43,33 @@ impl OrbitConfig {
             argument_of_latitude: 0.0,
         }
     }
+
+    /// The radius of the circular orbit of this period, km (Kepler's third law; ICESat's
+    /// 5800 s gives 6977 km, 599 km up).
+    pub fn radius_km(&self) -> f64 {
+        (EARTH_GM_KM3_S2 * (self.period / (2.0 * PI)).powi(2)).cbrt()
+    }
+
+    /// The spacecraft's geocentric inertial position at `t` seconds, km: the nominal orbit's
+    /// radial direction, body x of `A = R3(u) R1(i) R3(Ω)` without maneuvers (a maneuver turns
+    /// the spacecraft, not its orbit).
+    pub fn position_km(&self, t: f64) -> Vector3<f64> {
+        let a = compose(
+            &elementary(
+                Axis::Z,
+                self.argument_of_latitude + 2.0 * PI * t / self.period,
+            ),
+            &compose(
+                &elementary(Axis::X, self.inclination),
+                &elementary(Axis::Z, self.raan + self.raan_rate * t),
+            ),
+        );
+        attitude_matrix(&a).transpose() * Vector3::x() * self.radius_km()
+    }
 }
+
+/// The Earth's gravitational parameter, km³/s² (WGS-84).
+pub const EARTH_GM_KM3_S2: f64 = 398_600.441_8;
 
 /// Which orbit angle an oscillation moves.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

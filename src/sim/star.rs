@@ -59,6 +59,7 @@ impl StarFrameGenerator {
             None => StarReading::Valid(StarMeasurement {
                 attitude: compose(&rotq(&v), q_true),
                 sigma_rad: self.sigma,
+                stars: 0,
             }),
         };
         Some(StarFrame { time, seq, reading })

@@ -1,5 +1,6 @@
 //! `padstream-gyro-replay`: publishes the run's gyro samples on `<prefix>/gyro`, paced by
-//! mission time, then an end of stream on `<prefix>/gyro/end`.
+//! mission time, then an end of stream on `<prefix>/gyro/end`. A gyro package's samples arrive
+//! here already combined to the body frame; each change of the gyros in use is logged.
 
 use padstream::wire::gyro_to_wire;
 use padstream_messages::topics::{Stream, Topic, qos};
@@ -13,7 +14,13 @@ fn main() -> anyhow::Result<()> {
         Topic::Gyro,
         Stream::Gyro,
         qos::GYRO_BUFFER,
-        |d| d.gyro.iter().map(gyro_to_wire).collect(),
+        |d| {
+            // A gyro package's changes of the gyros in use are this node's to report.
+            for s in &d.gyro_switches {
+                tracing::warn!("gyro axes in use changed: {s}");
+            }
+            d.gyro.iter().map(gyro_to_wire).collect()
+        },
         padstream::recording::Recording::gyro,
         false,
     )
