@@ -239,8 +239,13 @@ fn an_unanswered_splice_times_out_in_mission_time() {
         .replace(
             "name = \"batch\"\nkind = \"batch\"",
             "name = \"batch\"\nkind = \"batch\"\nargs = [\"--ignore-requests\"]",
+        )
+        // The detector gives up on the unanswered request this long after the streams end.
+        .replace(
+            "name = \"gap-detector\"\nkind = \"gap-detector\"",
+            "name = \"gap-detector\"\nkind = \"gap-detector\"\nargs = [\"--peer-timeout\", \"3\"]",
         );
-    assert!(text.contains("--ignore-requests"));
+    assert!(text.contains("--ignore-requests") && text.contains("--peer-timeout"));
     let launch = tmp.path().join("deaf_batch.toml");
     std::fs::write(&launch, text).unwrap();
     let out = tmp.path().join("run");

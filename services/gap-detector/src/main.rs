@@ -2,10 +2,15 @@
 //! (`padstream::gap_detector`), publishes gap events on `<prefix>/gap` and its watermark on
 //! `<prefix>/gap/watermark` (rows up to it cannot be in a gap not yet announced), and for
 //! every closed or abandoned gap sends a splice request to the batch node over
-//! `<prefix>/splice`, following each answer to its last chunk. A request not answered by the
-//! time the gyro stream is `post margin + timeout` past the gap's end (mission time) is
-//! reported and counted as dropped; after the streams end, the detector waits at most the peer
-//! timeout (wall clock) for the last answers.
+//! `<prefix>/splice`, following each answer to its last chunk. A request the batch node lets go
+//! unanswered, or still unanswered the peer timeout (wall clock) after the streams end, is
+//! reported and counted as dropped.
+//!
+//! The mission-time deadline of a splice is the product node's, not this node's: the product
+//! reads the filter's estimates, which cannot run ahead of the batch node's input by more than
+//! one bus buffer, while this node reads the sensor streams, which at `max` speed run ahead of
+//! the filter by as much as the filter buffers. A deadline on this node's clock gave up on
+//! requests the batch node was about to serve, and did so only on some runs.
 
 use std::time::{Duration, Instant};
 
@@ -38,7 +43,6 @@ struct Ports {
 struct Request {
     gap_id: u64,
     pending: Pending,
-    deadline_ns: i64,
     chunks: u32,
 }
 
@@ -73,7 +77,6 @@ fn main() -> anyhow::Result<()> {
 fn run(p: &Ports, launch: &Launch, peer_timeout: Duration) -> anyhow::Result<NodeCounters> {
     let config = launch.splice;
     let method = method_code(config.splice.method).unwrap_or(wire::splice_method::RTS15);
-    let patience_ns = ((config.splice.post_margin_s + config.timeout_s) * 1e9) as i64;
     let mut detector = GapDetector::new(config.gaps);
     let mut counters = NodeCounters::default();
     let mut events = Vec::new();
@@ -146,18 +149,17 @@ fn run(p: &Ports, launch: &Launch, peer_timeout: Duration) -> anyhow::Result<Nod
                     closed: u8::from(e.kind == gap_kind::CLOSED),
                     _reserved: [0; 6],
                 };
-                queued.push_back((request, e.end_ns.saturating_add(patience_ns)));
+                queued.push_back(request);
             }
         }
         // At most MAX_ACTIVE_SPLICE_REQUESTS in flight; the rest wait here, in order.
         while requests.len() < qos::MAX_ACTIVE_SPLICE_REQUESTS
-            && let Some((request, deadline_ns)) = queued.pop_front()
+            && let Some(request) = queued.pop_front()
         {
             match p.splice.send(request) {
                 Ok(pending) => requests.push(Request {
                     gap_id: request.gap_id,
                     pending,
-                    deadline_ns,
                     chunks: 0,
                 }),
                 Err(err) => {
@@ -179,12 +181,14 @@ fn run(p: &Ports, launch: &Launch, peer_timeout: Duration) -> anyhow::Result<Nod
                 &mut counters,
             );
         }
-        // Follow the answers; a request past its mission-time deadline is given up.
-        let now_ns = detector.last_gyro_ns().unwrap_or(i64::MIN);
+        // Follow the answers; a request the batch node let go, or that went stale after the
+        // end, is given up.
         let mut k = 0;
         while k < requests.len() {
             let r = &mut requests[k];
             let mut done = false;
+            // Read before the chunks: a server that let go sent everything it would first.
+            let connected = r.pending.is_connected();
             while let Some(c) = p.splice.receive(&r.pending)? {
                 busy = true;
                 r.chunks += 1;
@@ -203,9 +207,8 @@ fn run(p: &Ports, launch: &Launch, peer_timeout: Duration) -> anyhow::Result<Nod
                     done = true;
                 }
             }
-            let late = !ended && now_ns > r.deadline_ns;
             let stale = ended_at.is_some_and(|t| t.elapsed() > peer_timeout);
-            if !done && (late || stale) {
+            if !done && (!connected || stale) {
                 counters.dropped += 1;
                 tracing::error!(
                     gap = r.gap_id,
