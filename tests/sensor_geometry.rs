@@ -177,3 +177,226 @@ fn star_vector_files_read_back_exactly_and_reject_bad_frames() {
         .unwrap();
     assert_eq!(one_star.status(), padstream_messages::StarStatus::NoStars);
 }
+
+/// The low-beta day: nothing listed by hand, the Sun blinds the tracker once per orbit for the
+/// time the exclusion geometry gives, `T/π · acos((cos E − sin e sin β)/(cos e cos β))` (E the
+/// exclusion half-angle, e the boresight's elevation above the orbit plane, β the beta angle of
+/// the low-precision Sun at the gap): within 1.5 s, the 1 s frame spacing plus the Sun's and
+/// the node's motion over the pass (≈ 0.2 s). Through the six processes every one of them is
+/// detected (its edges within one frame), spliced, and the product beats the EKF over each,
+/// byte for byte as offline.
+#[test]
+fn a_low_beta_day_has_one_sun_gap_per_orbit_detected_and_spliced() {
+    use padstream::ephemeris::beta_angle;
+    use padstream::formats::timestamps::{TaiNs, TimeSystem, parse_iso};
+    let path = Path::new("launch/scenarios/low_beta_day.toml");
+    let scenario = Scenario::from_file(path).unwrap();
+    assert!(
+        scenario.starless.is_empty(),
+        "the gaps must come from geometry"
+    );
+    let config = scenario.sim_config().unwrap();
+    let gaps = &config.starless;
+    let period = scenario.orbit.period;
+    let orbits = scenario.duration / period;
+    assert_eq!(gaps.len(), orbits.ceil() as usize, "{gaps:?}");
+    let exclusion = scenario.star.exclusion.unwrap().sun;
+    let boresight = scenario.star.boresight();
+    // Body z is the orbit normal: the boresight's elevation above the orbit plane.
+    let e = boresight.z.asin();
+    let epoch = parse_iso(&scenario.epoch, TimeSystem::Tai).unwrap();
+    let mut previous: Option<f64> = None;
+    for g in gaps {
+        assert_eq!(g.cause, padstream_messages::StarStatus::Sun, "{g:?}");
+        let (start, end) = (g.start.as_secs_f64(), g.end.as_secs_f64());
+        let mid = 0.5 * (start + end);
+        let r = scenario.orbit.position_km(mid);
+        let normal = r.cross(&scenario.orbit.position_km(mid + 1.0)).normalize();
+        let beta = beta_angle(&normal, TaiNs(epoch.0 + (mid * 1e9) as i64));
+        assert!(beta.abs() < 2f64.to_radians(), "β = {beta}");
+        let x = (exclusion.cos() - e.sin() * beta.sin()) / (e.cos() * beta.cos());
+        let expected = period / std::f64::consts::PI * x.acos();
+        assert!(
+            ((end - start) - expected).abs() < 1.5,
+            "gap at {start} s: {} s, geometry {expected:.2} s",
+            end - start
+        );
+        if let Some(p) = previous {
+            assert!((start - p - period).abs() < 3.0, "{p} → {start}");
+        }
+        previous = Some(start);
+    }
+
+    let dir = out_dir("low_beta_day");
+    let launch = std::fs::canonicalize("launch/low_beta_day.toml").unwrap();
+    let streamed = launched(&launch, &dir.join("launched"), "max");
+    assert_eq!(
+        streamed,
+        offline(&launch, &dir.join("offline")),
+        "streamed == offline"
+    );
+    let s = summary(&dir.join("launched"));
+    let found = s["gaps"].as_array().unwrap();
+    assert_eq!(found.len(), gaps.len(), "{s}");
+    let (mut ekf, mut product) = (0.0, 0.0);
+    for (g, want) in found.iter().zip(gaps) {
+        assert_eq!(g["cause"], "sun", "{g}");
+        assert_eq!(g["method"], "rts15", "{g}");
+        assert!(g["failure"].is_null(), "{g}");
+        assert_eq!(g["degraded_rows"], 0, "{g}");
+        // The detector dates a gap from the last valid frame before it to the first after.
+        let start = g["start_s"].as_f64().unwrap();
+        let end = g["end_s"].as_f64().unwrap();
+        assert!((start - want.start.as_secs_f64()).abs() <= 1.0, "{g}");
+        assert!((end - want.end.as_secs_f64()).abs() <= 1.0, "{g}");
+        let e = g["metrics"]["ekf"]["pointing_arcsec"].as_f64().unwrap();
+        let p = g["metrics"]["product"]["pointing_arcsec"].as_f64().unwrap();
+        assert!(p < e, "gap at {start} s: product {p}″, EKF {e}″");
+        ekf += e;
+        product += p;
+    }
+    // Measured 0.22; the bound leaves room for another seed, not for a splice that is lost.
+    assert!(product / ekf < 0.35, "{product} / {ekf}");
+}
+
+/// The ICESat-like package: four skewed gyros, gyro 4 taken out at 2900 s. Each body-frame
+/// increment minus the true increment and the true (combined) bias is the combined gyro noise:
+/// normalised by its predicted 1-sigma for the set in use (`noise_gain` of the least squares
+/// times the per-gyro ARW, AWN and RRW over 0.1 s), its mean square is 1 on every axis before
+/// and after the switch (±0.06: 29 000 samples, the AWN differencing correlates neighbours, so
+/// the standard error is ≤ 0.015). The switch is reported by the simulator.
+#[test]
+fn four_skewed_gyros_combine_to_the_body_frame_through_a_switch() {
+    use padstream::gyro_geometry::AxisSwitch;
+    let scenario = Scenario::from_file(Path::new("launch/scenarios/icesat_gyros.toml")).unwrap();
+    let sim = Simulation::new(scenario.sim_config().unwrap());
+    let truth_model = sim.truth_model().clone();
+    let data = sim.collect_all();
+    let switch_ns = 2_900_000_000_000;
+    assert_eq!(
+        data.gyro_switches,
+        vec![AxisSwitch {
+            time_ns: switch_ns,
+            from: 0b1111,
+            to: 0b0111
+        }]
+    );
+    let mounting = data.gyro_mounting.clone().unwrap();
+    let n = scenario.gyro.noise;
+    let dt = scenario.gyro.period;
+    let per_gyro = (n.angle_random_walk.powi(2) * dt
+        + 2.0 * n.angle_white_noise.powi(2)
+        + n.rate_random_walk.powi(2) * dt.powi(3) / 3.0)
+        .sqrt();
+    let gain = |used: &[Option<f64>]| mounting.combine(used).unwrap().noise_gain;
+    let all = gain(&[Some(0.0); 4]);
+    let three = gain(&[Some(0.0), Some(0.0), Some(0.0), None]);
+    // Three gyros measure some axis worse than four: the test can tell the sets apart.
+    assert!((0..3).any(|j| three[j] > 1.2 * all[j]), "{all:?} {three:?}");
+    let mut sums = [[0.0; 3]; 2];
+    let mut counts = [0usize; 2];
+    for (g, t) in data.gyro.iter().zip(&data.truth) {
+        let (t0, t1) = (g.time.as_secs_f64(), g.time.as_secs_f64() + dt);
+        let err = g.angle_increment_rad - truth_model.sensed_increment(t0, t1) - t.bias_rad_s * dt;
+        let (phase, gains) = if g.time.ns() < switch_ns {
+            (0, all)
+        } else {
+            (1, three)
+        };
+        for j in 0..3 {
+            sums[phase][j] += (err[j] / (gains[j] * per_gyro)).powi(2);
+        }
+        counts[phase] += 1;
+    }
+    for phase in 0..2 {
+        for j in 0..3 {
+            let ms = sums[phase][j] / counts[phase] as f64;
+            eprintln!("phase {phase} axis {j}: mean square {ms:.4}");
+            assert!((ms - 1.0).abs() < 0.06, "phase {phase} axis {j}: {ms}");
+        }
+    }
+}
+
+/// The package through the processes from its files: `padstream simulate` writes one column
+/// per gyro with the mounting in the header; the gyro replay combines them, reports the switch
+/// on stderr and in `summary.json`; the body increments equal the simulator's to round-off
+/// (the axes are read back from their printed form), and a bad record names its gyro column.
+#[test]
+fn a_gyro_package_file_goes_through_the_pipeline_with_its_switch_reported() {
+    use padstream::formats::telemetry_dir::{GYRO_FILE, read_telemetry};
+    use padstream::formats::validation::InputOptions;
+    let dir = out_dir("gyro_package");
+    let data_dir = dir.join("data");
+    let scenario = std::fs::canonicalize("launch/scenarios/icesat_gyros.toml").unwrap();
+    common::ok(common::padstream(&[
+        "simulate",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--out",
+        data_dir.to_str().unwrap(),
+    ]));
+    let text = std::fs::read_to_string(data_dir.join(GYRO_FILE)).unwrap();
+    assert!(text.contains("# gyro_axes = "), "{}", &text[..400]);
+    assert!(text.contains("\ntime,g1,g2,g3,g4,status_1,status_2,status_3,status_4\n"));
+    let read = read_telemetry(&data_dir, &InputOptions::default()).unwrap();
+    let sim = Simulation::new(
+        Scenario::from_file(&scenario)
+            .unwrap()
+            .sim_config()
+            .unwrap(),
+    )
+    .collect_all();
+    assert_eq!(read.gyro.len(), sim.gyro.len());
+    for (a, b) in read.gyro.iter().zip(&sim.gyro) {
+        assert_eq!((a.time, a.seq, a.status), (b.time, b.seq, b.status));
+        // Round-off of an axis read back from 17 digits, on increments of ~2e-4 rad.
+        assert!((a.angle_increment_rad - b.angle_increment_rad).amax() < 1e-17);
+    }
+    assert_eq!(read.gyro_switches, sim.gyro_switches);
+
+    let launch = dir.join("package.toml");
+    let launch_text = std::fs::read_to_string("launch/icesat_gyros.toml")
+        .unwrap()
+        .replace(
+            "scenario = \"scenarios/icesat_gyros.toml\"  # relative to this file",
+            &format!("data = {:?}", data_dir.to_str().unwrap()),
+        );
+    assert!(launch_text.contains("data = "));
+    std::fs::write(&launch, launch_text).unwrap();
+    let out = dir.join("run");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_padstream"))
+        .args(["launch", launch.to_str().unwrap(), "--out"])
+        .arg(&out)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("gyro axes in use changed: t = 2900.000 s: gyros 1 2 3 4 → 1 2 3"),
+        "{stderr}"
+    );
+    let s = summary(&out);
+    assert_eq!(
+        s["gyro_switches"],
+        serde_json::json!([{"time_ns": 2_900_000_000_000_i64, "from": 15, "to": 7}]),
+        "{s}"
+    );
+    // Star frames every second keep the filter on the truth through the switch.
+    let p = pointing(&s);
+    assert!(p < 1.0, "{p}");
+
+    // A bad status names its gyro's column; the rest is kept.
+    let lines: Vec<&str> = text.lines().collect();
+    let first = lines.iter().position(|l| l.starts_with("time,")).unwrap() + 1;
+    let mut bad = lines.clone();
+    let broken = lines[first + 10].replace(",valid,valid,valid,valid", ",valid,broken,valid,valid");
+    bad[first + 10] = &broken;
+    std::fs::write(data_dir.join(GYRO_FILE), bad.join("\n") + "\n").unwrap();
+    let read = read_telemetry(&data_dir, &InputOptions::default()).unwrap();
+    let r = &read.inputs[0];
+    assert_eq!(r.rejected, 1);
+    assert_eq!(r.first[0].line, first + 11);
+    assert_eq!(r.first[0].column.as_deref(), Some("status_2"));
+    assert_eq!(read.gyro.len(), sim.gyro.len() - 1);
+}
