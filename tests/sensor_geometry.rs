@@ -308,9 +308,9 @@ fn four_skewed_gyros_combine_to_the_body_frame_through_a_switch() {
         }
         counts[phase] += 1;
     }
-    for phase in 0..2 {
-        for j in 0..3 {
-            let ms = sums[phase][j] / counts[phase] as f64;
+    for (phase, (sum, count)) in sums.iter().zip(counts).enumerate() {
+        for (j, total) in sum.iter().enumerate() {
+            let ms = total / count as f64;
             eprintln!("phase {phase} axis {j}: mean square {ms:.4}");
             assert!((ms - 1.0).abs() < 0.06, "phase {phase} axis {j}: {ms}");
         }
