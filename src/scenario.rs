@@ -914,4 +914,78 @@ mod tests {
             assert!(check_epoch(bad).is_err(), "{bad}");
         }
     }
+
+    /// The key a scenario text is refused on.
+    fn refused_key(text: &str) -> String {
+        match Scenario::from_toml(text, "t.toml") {
+            Err(ScenarioError::Invalid { key, .. }) => key,
+            other => panic!("not refused as invalid: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn sensor_geometry_keys_are_checked() {
+        let base = DEFAULT_SCENARIO_TOML;
+        let tracker = "\n[star.tracker]\nfov_half_angle = 0.07\nmax_stars = 8\n\
+            magnitude_limit = 6.0\ncentroid_sigma = 2.4e-5\nreference_magnitude = 4.0\n\
+            catalog_stars = 12000\nbrightest = 1.0\nfaintest = 7.0\n";
+        // Both forms of the tracker at once, or neither.
+        assert_eq!(refused_key(&format!("{base}{tracker}")), "star.sigma");
+        let without_sigma: String = base
+            .lines()
+            .filter(|l| !l.starts_with("sigma ="))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert_eq!(refused_key(&without_sigma), "star.sigma");
+        let vectors = format!("{without_sigma}{tracker}");
+        assert!(Scenario::from_toml(&vectors, "t.toml").is_ok());
+        assert_eq!(
+            refused_key(&vectors.replace("max_stars = 8", "max_stars = 17")),
+            "star.tracker.max_stars"
+        );
+        assert_eq!(
+            refused_key(&format!(
+                "{base}\n[star.exclusion]\nsun = 4.0\nmoon = 0.1\n"
+            )),
+            "star.exclusion.sun"
+        );
+        // A gyro package carries its errors per gyro, not in body axes.
+        let axes = "\n[gyro.axes]\nlayout = \"skewed_four\"\nbias = [0.0, 0.0, 0.0, 0.0]\n";
+        assert_eq!(
+            refused_key(&base.replace("\n[gyro.noise]", &format!("{axes}\n[gyro.noise]"))),
+            "gyro.errors"
+        );
+        let no_errors: String = base
+            .split("[gyro.errors]")
+            .next()
+            .map(|head| {
+                let tail = &base[base.find("[gyro.noise]").unwrap_or(0)..];
+                format!("{head}{axes}\n{tail}")
+            })
+            .unwrap_or_default();
+        assert!(Scenario::from_toml(&no_errors, "t.toml").is_ok());
+        assert_eq!(
+            refused_key(&no_errors.replace("bias = [0.0, 0.0, 0.0, 0.0]", "bias = [0.0]")),
+            "gyro.axes.bias"
+        );
+        let excluded = no_errors.replace(
+            "\n[gyro.noise]",
+            "\n[[gyro.axes.exclude]]\naxis = 5\nstart = 10.0\n\n[gyro.noise]",
+        );
+        assert_eq!(refused_key(&excluded), "gyro.axes.exclude[0].axis");
+    }
+
+    #[test]
+    fn the_mounting_turns_the_boresight() {
+        let mut s = Scenario::builtin_default();
+        assert!((s.star.boresight() - Vector3::z()).norm() < 1e-15);
+        // R1(90°) then R3(45°) (passive): 45° from body x toward −y, as low_beta_day.toml says.
+        s.star.mounting = [
+            1.482_189_820_274_255_4,
+            0.613_943_125_568_936_8,
+            0.613_943_125_568_936_8,
+        ];
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        assert!((s.star.boresight() - Vector3::new(h, -h, 0.0)).norm() < 1e-12);
+    }
 }

@@ -1,6 +1,8 @@
 //! `padstream-star-replay`: publishes the run's star-tracker frames on `<prefix>/star`, paced by
 //! mission time, with a watermark on `<prefix>/star/watermark` at every gyro period between
-//! frames, then an end of stream on `<prefix>/star/end`.
+//! frames, then an end of stream on `<prefix>/star/end`. Star-vector sources (a `form = vectors`
+//! file, a scenario with `[star.tracker]`) reach it already solved by QUEST as the run's
+//! telemetry is loaded: the frames carry the QUEST attitude, per-axis sigma and star count.
 
 use padstream::wire::star_to_wire;
 use padstream_messages::topics::{Stream, Topic, qos};
