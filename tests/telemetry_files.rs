@@ -318,7 +318,7 @@ fn unreadable_files_are_refused_whole() {
                     *x = "time,x,y".into();
                 }
             }),
-            "expected the column line `time,x,y,z`",
+            "the declarations give the column line `time,x,y,z` or `time,x,y,z,status`, found `time,x,y`",
         ),
     ] {
         let dir = sample_dir(|l| edit(l), |_| {});

@@ -22,6 +22,7 @@ use std::io::Write;
 use nalgebra::Vector3;
 
 use crate::formats::sensor_input::TELEMETRY_GYRO_FORMAT;
+use crate::formats::timestamps::format_seconds;
 use crate::gyro_geometry::{AxesSample, Mounting};
 
 /// The `gyro_axes` declaration: 3 or 4 unit vectors in the body frame, `x y z` each,
@@ -87,12 +88,7 @@ impl<W: Write> GyroAxesWriter<W> {
         writeln!(out, "# epoch = {epoch_label}")?;
         writeln!(out, "# measurement = increment")?;
         writeln!(out, "# unit = rad")?;
-        writeln!(
-            out,
-            "# period = {}.{:09}",
-            period_ns / 1_000_000_000,
-            period_ns % 1_000_000_000
-        )?;
+        writeln!(out, "# period = {}", format_seconds(period_ns))?;
         writeln!(out, "# time_tag = start")?;
         writeln!(out, "# gyro_axes = {}", gyro_axes_declaration(mounting))?;
         let g: Vec<String> = (1..=n).map(|i| format!("g{i}")).collect();

@@ -269,6 +269,31 @@ fn check_rate(g: &GyroSample, max: f64, column: &str) -> Result<(), Fault> {
     Ok(())
 }
 
+/// Whether the column line is `base` followed by the optional `status` columns; any other line
+/// is an error of the whole file.
+fn status_columns(
+    s: &Sections<'_>,
+    file: &str,
+    base: &str,
+    status: &str,
+) -> Result<bool, ReadError> {
+    if s.columns == base {
+        Ok(false)
+    } else if s.columns == format!("{base},{status}") {
+        Ok(true)
+    } else {
+        Err(header_err(
+            file,
+            s.columns_line,
+            format!(
+                "missing header: the declarations give the column line `{base}` or \
+                 `{base},{status}`, found `{}`",
+                s.columns
+            ),
+        ))
+    }
+}
+
 /// A header declaration: `key = value` with the value one of `allowed`.
 pub(crate) fn declared<'a>(
     s: &'a Sections<'_>,
@@ -466,21 +491,7 @@ fn telemetry_gyro(
         ),
     };
     let base = format!("time,{}", value_names.join(","));
-    let with_status = if s.columns == base {
-        false
-    } else if s.columns == format!("{base},{}", status_names.join(",")) {
-        true
-    } else {
-        return Err(header_err(
-            file,
-            s.columns_line,
-            format!(
-                "missing header: expected the column line `{base}` or `{base},{}`, found `{}`",
-                status_names.join(","),
-                s.columns
-            ),
-        ));
-    };
+    let with_status = status_columns(s, file, &base, &status_names.join(","))?;
     let width = 1 + n + if with_status { status_names.len() } else { 0 };
     let mut c = Collector::new(file, options.on_bad_record, options.owned.gyro());
     // Absolute (TAI) samples first: the epoch may come from the first accepted record.
@@ -656,21 +667,7 @@ fn telemetry_star(
         quaternion_columns(scalar_first),
         sigma_columns.join(",")
     );
-    let with_status = if s.columns == base {
-        false
-    } else if s.columns == format!("{base},status") {
-        true
-    } else {
-        return Err(header_err(
-            file,
-            s.columns_line,
-            format!(
-                "missing header: the declarations give the column line `{base}` or \
-                 `{base},status`, found `{}`",
-                s.columns
-            ),
-        ));
-    };
+    let with_status = status_columns(s, file, &base, "status")?;
     let width = 5 + sigma_columns.len() + usize::from(with_status);
     let q_names: Vec<&str> = quaternion_columns(scalar_first).split(',').collect();
     let mut c = Collector::new(file, options.on_bad_record, options.owned.star());

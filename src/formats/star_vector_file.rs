@@ -30,7 +30,7 @@ use crate::formats::csv::ReadError;
 use crate::formats::sensor_input::{
     SensorFile, TELEMETRY_STAR_FORMAT, clock, declared, header_err, mission, unit_scale,
 };
-use crate::formats::timestamps::TaiNs;
+use crate::formats::timestamps::{TaiNs, format_seconds};
 use crate::formats::validation::{
     BadKind, Collector, Fault, InputOptions, Sections, check_order, fields, number,
 };
@@ -268,14 +268,10 @@ impl<W: std::io::Write> StarVectorWriter<W> {
             ));
         }
         self.line.clear();
-        let t = f.time.ns();
-        let sign = if t < 0 { "-" } else { "" };
-        let a = t.unsigned_abs();
         let _ = write!(
             self.line,
-            "{sign}{}.{:09},{},{}",
-            a / 1_000_000_000,
-            a % 1_000_000_000,
+            "{},{},{}",
+            format_seconds(f.time.ns()),
             f.status,
             f.stars.len()
         );

@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 
 use crate::attitude::to_wire;
 use crate::formats::sensor_input::{quaternion_columns, sigma_columns};
-use crate::formats::timestamps::{TaiNs, TimeSystem, format_tai, format_utc};
+use crate::formats::timestamps::{TaiNs, TimeSystem, format_seconds, format_tai, format_utc};
 use crate::telemetry::{GyroSample, StarFrame, StarReading};
 
 /// How time stamps are written.
@@ -74,11 +74,7 @@ fn stamp(layout: &ExportLayout, epoch: TaiNs, mission_ns: i64) -> String {
     match layout.time {
         TimeForm::Iso(TimeSystem::Tai) => format_tai(t),
         TimeForm::Iso(TimeSystem::Utc) => format_utc(t).unwrap_or_else(|| format_tai(t)),
-        TimeForm::Seconds(_) => {
-            let sign = if mission_ns < 0 { "-" } else { "" };
-            let a = mission_ns.unsigned_abs();
-            format!("{sign}{}.{:09}", a / 1_000_000_000, a % 1_000_000_000)
-        }
+        TimeForm::Seconds(_) => format_seconds(mission_ns),
     }
 }
 

@@ -304,6 +304,14 @@ pub fn parse_seconds(text: &str) -> Result<i64, TimeError> {
     Ok(if negative { -ns } else { ns })
 }
 
+/// `ns` nanoseconds as decimal seconds with all nine digits (`-12.000000500`): what
+/// [`parse_seconds`] reads back exactly.
+pub fn format_seconds(ns: i64) -> String {
+    let sign = if ns < 0 { "-" } else { "" };
+    let a = ns.unsigned_abs();
+    format!("{sign}{}.{:09}", a / 1_000_000_000, a % 1_000_000_000)
+}
+
 /// The TAI calendar form `YYYY-MM-DDTHH:MM:SS.fffffffff` of an instant (what AEM data lines and
 /// the product's epoch header carry).
 pub fn format_tai(t: TaiNs) -> String {

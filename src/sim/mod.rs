@@ -303,18 +303,18 @@ impl Iterator for Simulation {
                 let status = a.model.status_at(t.ns());
                 // The body bias the filter sees: the used gyros' biases combined as their
                 // measurements are (it jumps when the set changes).
+                let used_bias: Vec<Option<f64>> = a
+                    .generator
+                    .bias()
+                    .iter()
+                    .zip(&status)
+                    .map(|(b, s)| (*s == GyroStatus::Valid).then_some(*b))
+                    .collect();
                 let bias = a
                     .model
                     .mounting
-                    .body_sample(&AxesSample {
-                        time: t,
-                        seq: self.k,
-                        interval_ns: 1,
-                        increments_rad: a.generator.bias().to_vec(),
-                        status: status.clone(),
-                    })
-                    .0
-                    .angle_increment_rad;
+                    .combine(&used_bias)
+                    .map_or_else(|_| Vector3::zeros(), |c| c.dtheta);
                 let sample = AxesSample {
                     time: t,
                     seq: self.k,
