@@ -18,8 +18,8 @@ use padstream::wire::splice_to_chunks;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::rpc::{Active, SpliceServer};
 use padstream_bus::sensors::SensorInputs;
-use padstream_bus::{Bus, NodeCounters, Receiver, Sender, WaitSet};
-use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
+use padstream_bus::{NodeCounters, Receiver, Sender, WaitSet};
+use padstream_messages::topics::{Stream, Topic, qos};
 use padstream_messages::wire;
 
 #[derive(Parser)]
@@ -43,13 +43,8 @@ struct Ports {
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .init();
     let cli = Cli::parse();
-    let launch = cli.node.load_launch().map_err(anyhow::Error::msg)?;
-    let prefix = RunPrefix::new(&cli.node.prefix)?;
-    let bus = Bus::join(&prefix, "batch")?;
+    let (launch, bus) = cli.node.start("batch").map_err(anyhow::Error::msg)?;
     let p = Ports {
         inputs: SensorInputs::open(&bus)?,
         gap: bus.receiver(Topic::Gap, qos::EVENT_BUFFER)?,

@@ -46,6 +46,17 @@ impl NodeArgs {
         Ok(launch)
     }
 
+    /// What every node does first: log to stderr, read its launch file, join its run's bus as
+    /// `name`.
+    pub fn start(&self, name: &str) -> Result<(padstream::launch::Launch, crate::Bus), String> {
+        crate::init_logging();
+        let launch = self.load_launch()?;
+        let prefix =
+            padstream_messages::topics::RunPrefix::new(&self.prefix).map_err(|e| e.to_string())?;
+        let bus = crate::Bus::join(&prefix, name).map_err(|e| e.to_string())?;
+        Ok((launch, bus))
+    }
+
     /// The peer timeout.
     pub fn timeout(&self) -> Duration {
         Duration::from_secs_f64(self.peer_timeout.clamp(0.0, 3600.0))

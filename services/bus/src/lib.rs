@@ -89,6 +89,13 @@ pub(crate) fn setup<'a>(what: &'static str, name: &'a str) -> impl Fn(String) ->
     }
 }
 
+/// A node's log: to stderr (stdout carries its counters line), filtered by `RUST_LOG`.
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .init();
+}
+
 /// The iceoryx2 configuration of a run: its shared-memory names start with
 /// [`RunPrefix::resource_prefix`], so runs cannot see (or clean up) each other's resources.
 pub fn run_config(prefix: &RunPrefix) -> Result<Config, BusError> {

@@ -14,10 +14,10 @@ use std::time::{Duration, SystemTime};
 
 use iceoryx2::prelude::ZeroCopySend;
 use padstream::launch::Speed;
-use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
+use padstream_messages::topics::{Stream, Topic, qos};
 use padstream_messages::wire::{EndOfStream, GyroSample, StarFrame, Watermark};
 
-use crate::{Bus, BusError, NodeCounters, Sender, args};
+use crate::{BusError, NodeCounters, Sender, args};
 
 /// A message a replay can pace.
 pub trait Replayed: Debug + ZeroCopySend + Copy + 'static {
@@ -220,15 +220,13 @@ pub fn replay_node<T: Replayed>(
 ) -> Result<(), String> {
     use clap::Parser;
     let cli = ReplayCli::parse();
-    let mut launch = cli.node.load_launch()?;
+    let (mut launch, bus) = cli.node.start(name)?;
     // Each replay reports the bad records of its own file only.
     launch.input.owned = match stream {
         Stream::Gyro => padstream::formats::validation::FilesOwned::Gyro,
         _ => padstream::formats::validation::FilesOwned::Star,
     };
     let speed = args::speed(cli.node.speed.as_deref(), launch.speed)?;
-    let prefix = RunPrefix::new(&cli.node.prefix).map_err(|e| e.to_string())?;
-    let bus = Bus::join(&prefix, name).map_err(|e| e.to_string())?;
     let data = bus.sender(topic, buffer).map_err(|e| e.to_string())?;
     let end = bus
         .sender(Topic::End(stream), qos::EVENT_BUFFER)

@@ -11,8 +11,8 @@ use padstream::streaming::FilterNode;
 use padstream::wire::estimate_to_wire;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::sensors::SensorInputs;
-use padstream_bus::{Bus, NodeCounters, Sender, WaitSet};
-use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
+use padstream_bus::{NodeCounters, Sender, WaitSet};
+use padstream_messages::topics::{Stream, Topic, qos};
 use padstream_messages::wire::{self, filter_id};
 
 /// The longest an idle node sleeps without a wake-up (wake-ups can be lost harmlessly).
@@ -31,13 +31,8 @@ struct Ports {
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .init();
     let cli = Cli::parse();
-    let launch = cli.node.load_launch().map_err(anyhow::Error::msg)?;
-    let prefix = RunPrefix::new(&cli.node.prefix)?;
-    let bus = Bus::join(&prefix, "ekf")?;
+    let (launch, bus) = cli.node.start("ekf").map_err(anyhow::Error::msg)?;
     let ports = Ports {
         inputs: SensorInputs::open(&bus)?,
         out: bus.sender(Topic::AttitudeEkf, qos::ATTITUDE_BUFFER)?,

@@ -21,8 +21,8 @@ use padstream::wire::method_code;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::rpc::{Pending, SpliceClient};
 use padstream_bus::sensors::SensorInputs;
-use padstream_bus::{Bus, NodeCounters, Sender, WaitSet};
-use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
+use padstream_bus::{NodeCounters, Sender, WaitSet};
+use padstream_messages::topics::{Stream, Topic, qos};
 use padstream_messages::wire::{self, gap_kind};
 
 #[derive(Parser)]
@@ -47,13 +47,8 @@ struct Request {
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .init();
     let cli = Cli::parse();
-    let launch = cli.node.load_launch().map_err(anyhow::Error::msg)?;
-    let prefix = RunPrefix::new(&cli.node.prefix)?;
-    let bus = Bus::join(&prefix, "gap-detector")?;
+    let (launch, bus) = cli.node.start("gap-detector").map_err(anyhow::Error::msg)?;
     let p = Ports {
         inputs: SensorInputs::open(&bus)?,
         gap: bus.sender(Topic::Gap, qos::EVENT_BUFFER)?,

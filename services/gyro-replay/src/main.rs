@@ -6,9 +6,6 @@ use padstream::wire::gyro_to_wire;
 use padstream_messages::topics::{Stream, Topic, qos};
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .init();
     padstream_bus::replay_node(
         "gyro-replay",
         Topic::Gyro,

@@ -16,8 +16,8 @@ use padstream::product_stream::{ProductAssembler, SegmentBuilder};
 use padstream::time::MissionTime;
 use padstream::wire::estimate_from_wire;
 use padstream_bus::args::NodeArgs;
-use padstream_bus::{Bus, NodeCounters, Receiver, WaitSet};
-use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
+use padstream_bus::{NodeCounters, Receiver, WaitSet};
+use padstream_messages::topics::{Stream, Topic, qos};
 use padstream_messages::wire::{self, gap_kind};
 
 #[derive(Parser)]
@@ -36,13 +36,8 @@ struct SplicePorts {
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .init();
     let cli = Cli::parse();
-    let launch = cli.node.load_launch().map_err(anyhow::Error::msg)?;
-    let prefix = RunPrefix::new(&cli.node.prefix)?;
-    let bus = Bus::join(&prefix, "product")?;
+    let (launch, bus) = cli.node.start("product").map_err(anyhow::Error::msg)?;
     let timeout = cli.node.timeout();
     let rx = bus.receiver::<wire::AttitudeEstimate>(Topic::AttitudeEkf, qos::ATTITUDE_BUFFER)?;
     let end =

@@ -14,7 +14,7 @@ use padstream::pipeline::source_epoch;
 use padstream::recording::{Header, Message, Recorder, recorded_topics};
 use padstream_bus::args::NodeArgs;
 use padstream_bus::{Bus, NodeCounters, Receiver, WaitGuard, WaitSet};
-use padstream_messages::topics::{RunPrefix, Stream, Topic, qos};
+use padstream_messages::topics::{Stream, Topic, qos};
 use padstream_messages::wire;
 
 /// The recording's file name in the run's output directory (unless `--file` is given).
@@ -87,13 +87,8 @@ fn tap<T: Debug + ZeroCopySend + Copy + 'static>(
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .init();
     let cli = Cli::parse();
-    let launch = cli.node.load_launch().map_err(anyhow::Error::msg)?;
-    let prefix = RunPrefix::new(&cli.node.prefix)?;
-    let bus = Bus::join(&prefix, "recorder")?;
+    let (launch, bus) = cli.node.start("recorder").map_err(anyhow::Error::msg)?;
     let topics = recorded_topics(launch.splices());
     let t = &topics;
     let e = qos::EVENT_BUFFER;

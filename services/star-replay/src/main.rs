@@ -8,9 +8,6 @@ use padstream::wire::star_to_wire;
 use padstream_messages::topics::{Stream, Topic, qos};
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .init();
     padstream_bus::replay_node(
         "star-replay",
         Topic::Star,
