@@ -35,6 +35,26 @@ const STAR_HEADER: &str = "# padstream-telemetry-star/1
 time,qs,qx,qy,qz,sigma_x,sigma_y,sigma_z,status
 ";
 
+const STAR_VECTOR_HEADER: &str = "# padstream-telemetry-star/1
+# form = vectors
+# time_system = TAI
+# time = seconds
+# epoch = 2003-10-01T00:00:00
+# max_stars = 3
+# sigma_unit = arcsec
+time,status,stars,b1_x,b1_y,b1_z,r1_x,r1_y,r1_z,sigma_1,b2_x,b2_y,b2_z,r2_x,r2_y,r2_z,sigma_2,b3_x,b3_y,b3_z,r3_x,r3_y,r3_z,sigma_3
+";
+
+const GYRO_PACKAGE_HEADER: &str = "# padstream-telemetry-gyro/1
+# time_system = UTC
+# time = iso8601
+# measurement = angle
+# unit = arcsec
+# period = 0.1
+# gyro_axes = 0.5773502691896258 0.816496580927726 0; 0.5773502691896258 0 0.816496580927726; 0.5773502691896258 -0.816496580927726 0; 0.5773502691896258 0 -0.816496580927726
+time,g1,g2,g3,g4,status_1,status_2,status_3,status_4
+";
+
 const SIM_GYRO_HEADER: &str = "# padstream-gyro/1
 # epoch = 2003-10-01T00:00:00
 time_ns,seq,interval_ns,dtheta_x_rad,dtheta_y_rad,dtheta_z_rad,status
@@ -67,6 +87,13 @@ fn check_star(bytes: &[u8]) {
     let epoch = TaiNs(0);
     if let Ok(f) = parse_star_input(bytes, "s.csv", &InputOptions::default(), epoch) {
         check_report(&f.report);
+        if let Some(q) = f.report.quest {
+            // Every accepted frame is solved, blind, or counted as why not.
+            assert_eq!(
+                q.solved + q.blind + q.too_few_stars + q.degenerate,
+                f.report.accepted
+            );
+        }
         for w in f.records.windows(2) {
             assert!(w[1].time > w[0].time);
         }
@@ -102,6 +129,47 @@ fn stamp() -> impl Strategy<Value = String> {
         1 => "[0-9]{4}-[0-9]{2}-[0-9]{2}T[0-9]{2}:[0-9]{2}:[0-9]{2}(\\.[0-9]{1,9})?Z",
         1 => (0i64..100_000).prop_map(|s| format!("{}", s)),
     ]
+}
+
+/// A star-vector line of the 3-star header: a plausible frame (unit vectors, a few arcsec),
+/// with any field sometimes replaced by something else.
+fn star_vector_line() -> impl Strategy<Value = String> {
+    let unit = (-1.0f64..1.0, -1.0f64..1.0, 0.1f64..1.0).prop_map(|(x, y, z)| {
+        let n = (x * x + y * y + z * z).sqrt();
+        format!("{},{},{}", x / n, y / n, z / n)
+    });
+    let star = (unit.clone(), unit, 0.5f64..20.0).prop_map(|(b, r, s)| format!("{b},{r},{s}"));
+    (
+        0u32..600,
+        prop_oneof![8 => Just("valid"), 1 => Just("sun"), 1 => Just("bogus")],
+        0usize..5,
+        prop::collection::vec(star, 3),
+        prop::collection::vec((0usize..24, field()), 0..3),
+    )
+        .prop_map(|(t, status, n, stars, damage)| {
+            let mut f: Vec<String> = vec![format!("{t}.0"), status.into(), n.to_string()];
+            for (i, s) in stars.iter().enumerate() {
+                if i < n {
+                    f.extend(s.split(',').map(str::to_string));
+                } else {
+                    f.extend(std::iter::repeat_n(String::new(), 7));
+                }
+            }
+            for (i, v) in damage {
+                f[i] = v;
+            }
+            f.join(",")
+        })
+}
+
+/// A gyro-package line: four accumulated angles and four statuses, sometimes damaged.
+fn gyro_package_line() -> impl Strategy<Value = String> {
+    (
+        stamp(),
+        prop::collection::vec(field(), 4),
+        prop::collection::vec(status(), 4),
+    )
+        .prop_map(|(t, g, s)| format!("{t},{},{}", g.join(","), s.join(",")))
 }
 
 fn status() -> impl Strategy<Value = String> {
@@ -153,12 +221,14 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
 
     #[test]
-    fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..2048), which in 0u8..4) {
+    fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..2048), which in 0u8..6) {
         // Behind each dialect's header too, so the record parsers see the bytes.
         let prefix: &[u8] = match which {
             0 => b"",
             1 => GYRO_HEADER.as_bytes(),
             2 => STAR_HEADER.as_bytes(),
+            3 => STAR_VECTOR_HEADER.as_bytes(),
+            4 => GYRO_PACKAGE_HEADER.as_bytes(),
             _ => SIM_GYRO_HEADER.as_bytes(),
         };
         let all = [prefix, &bytes[..]].concat();
@@ -198,6 +268,36 @@ proptest! {
     }
 
     #[test]
+    fn arbitrary_star_vector_frames_are_solved_or_rejected_with_a_reason(
+        lines in prop::collection::vec(star_vector_line(), 0..40),
+    ) {
+        let text = STAR_VECTOR_HEADER.to_string() + &lines.join("\n") + "\n";
+        let f = parse_star_input(text.as_bytes(), "v.csv", &InputOptions::default(), TaiNs(0));
+        let f = f.expect("a well-formed header is always read");
+        prop_assert_eq!(f.report.records, lines.len() as u64);
+        prop_assert!(f.report.quest.is_some());
+        check_star(text.as_bytes());
+    }
+
+    #[test]
+    fn arbitrary_gyro_package_records_are_combined_or_rejected_with_a_reason(
+        lines in prop::collection::vec(gyro_package_line(), 0..60),
+    ) {
+        let text = GYRO_PACKAGE_HEADER.to_string() + &lines.join("\n") + "\n";
+        let f = parse_gyro_input(text.as_bytes(), "p.csv", &InputOptions::default());
+        let f = f.expect("a well-formed header is always read");
+        prop_assert_eq!(f.report.records, lines.len() as u64);
+        // A switch is a change of the set in use, between accepted samples in time order.
+        for w in f.report.gyro_switches.windows(2) {
+            prop_assert!(w[1].time_ns > w[0].time_ns);
+        }
+        for s in &f.report.gyro_switches {
+            prop_assert_ne!(s.from, s.to);
+        }
+        check_gyro(text.as_bytes(), &InputOptions::default());
+    }
+
+    #[test]
     fn calendar_stamps_round_trip(ns in -2_000_000_000_000_000_000i64..4_000_000_000_000_000_000) {
         let t = TaiNs(ns);
         prop_assert_eq!(parse_iso(&format_tai(t), TimeSystem::Tai), Ok(t));
@@ -208,4 +308,6 @@ proptest! {
 fn the_headers_above_are_the_dialects() {
     assert!(GYRO_HEADER.starts_with(TELEMETRY_GYRO_FORMAT));
     assert!(STAR_HEADER.starts_with(TELEMETRY_STAR_FORMAT));
+    assert!(STAR_VECTOR_HEADER.starts_with(TELEMETRY_STAR_FORMAT));
+    assert!(GYRO_PACKAGE_HEADER.starts_with(TELEMETRY_GYRO_FORMAT));
 }
