@@ -110,7 +110,10 @@ fn set_field(text: &str, i: usize, col: usize, value: &str) -> String {
 /// are kept; a frame of one star is a `no_stars` frame, not a made-up attitude.
 #[test]
 fn star_vector_files_read_back_exactly_and_reject_bad_frames() {
-    use padstream::formats::telemetry_dir::{STAR_FILE, read_telemetry, write_simulation};
+    use padstream::formats::telemetry_dir::{
+        STAR_FILE, export_telemetry_dir, read_telemetry, write_simulation,
+    };
+    use padstream::formats::telemetry_export::ExportLayout;
     use padstream::formats::validation::InputOptions;
     let dir = out_dir("star_vector_file");
     let mut scenario =
@@ -121,6 +124,12 @@ fn star_vector_files_read_back_exactly_and_reject_bad_frames() {
     let read = read_telemetry(&dir, &InputOptions::default()).unwrap();
     assert_eq!(read.stars, sim.stars);
     assert_eq!(read.quest, sim.quest);
+    // `simulate --telemetry` rewrites the gyro file, not the star vectors (already telemetry).
+    let before = std::fs::read(dir.join(STAR_FILE)).unwrap();
+    export_telemetry_dir(&dir, &ExportLayout::SAMPLE).unwrap();
+    assert_eq!(std::fs::read(dir.join(STAR_FILE)).unwrap(), before);
+    let gyro = std::fs::read_to_string(dir.join("gyro.csv")).unwrap();
+    assert!(gyro.starts_with("# padstream-telemetry-gyro/1"));
 
     // Columns: 0 time, 1 status, 2 stars, then per star b_x b_y b_z r_x r_y r_z sigma.
     let star = |k: usize, c: usize| 3 + 7 * (k - 1) + c;

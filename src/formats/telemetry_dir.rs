@@ -11,7 +11,9 @@ use std::path::{Path, PathBuf};
 pub use crate::formats::csv::ReadError;
 use crate::formats::csv::{CsvWriter, FileMeta, read_csv};
 use crate::formats::gyro_axes_file::GyroAxesWriter;
-use crate::formats::sensor_input::{gyro_epoch, read_gyro_input, read_star_input};
+use crate::formats::sensor_input::{
+    TELEMETRY_GYRO_FORMAT, TELEMETRY_STAR_FORMAT, gyro_epoch, read_gyro_input, read_star_input,
+};
 use crate::formats::star_vector_file::StarVectorWriter;
 use crate::formats::telemetry_export::{ExportLayout, export_gyro, export_star};
 use crate::formats::timestamps::epoch_label;
@@ -331,7 +333,9 @@ pub fn read_telemetry_files(
 
 /// Rewrites the simulator's `gyro.csv` and `star.csv` in `dir` in the mission-telemetry dialect
 /// with `layout`'s declarations (truth and starless files stay as they are: their times are
-/// mission time from the same epoch).
+/// mission time from the same epoch). A file the simulator already wrote in the dialect (the
+/// star-vector and gyro-package forms) is left as it is: rewriting it as attitude frames or
+/// body increments would lose what it is there to show.
 pub fn export_telemetry_dir(dir: &Path, layout: &ExportLayout) -> Result<(), WriteError> {
     let read_err = |e: ReadError| WriteError::Io {
         path: dir.to_path_buf(),
@@ -339,14 +343,22 @@ pub fn export_telemetry_dir(dir: &Path, layout: &ExportLayout) -> Result<(), Wri
     };
     let data = read_telemetry(dir, &InputOptions::default()).map_err(read_err)?;
     let gyro_path = dir.join(GYRO_FILE);
+    let star_path = dir.join(STAR_FILE);
+    let already = |path: &Path, format: &str| -> Result<bool, WriteError> {
+        let text = std::fs::read(path).map_err(io_at(path))?;
+        Ok(text.starts_with(format.as_bytes()))
+    };
     let epoch = gyro_epoch(&gyro_path, &InputOptions::default()).map_err(read_err)?;
     let period = data.gyro.first().map_or(100_000_000, |g| g.interval_ns);
     let source = "padstream simulate --telemetry";
-    let gyro = export_gyro(&data.gyro, epoch, period, layout, source);
-    std::fs::write(&gyro_path, gyro).map_err(io_at(&gyro_path))?;
-    let star_path = dir.join(STAR_FILE);
-    let star = export_star(&data.stars, epoch, layout, source);
-    std::fs::write(&star_path, star).map_err(io_at(&star_path))?;
+    if !already(&gyro_path, TELEMETRY_GYRO_FORMAT)? {
+        let gyro = export_gyro(&data.gyro, epoch, period, layout, source);
+        std::fs::write(&gyro_path, gyro).map_err(io_at(&gyro_path))?;
+    }
+    if !already(&star_path, TELEMETRY_STAR_FORMAT)? {
+        let star = export_star(&data.stars, epoch, layout, source);
+        std::fs::write(&star_path, star).map_err(io_at(&star_path))?;
+    }
     Ok(())
 }
 

@@ -26,7 +26,8 @@ pub struct Args {
     duration: Option<f64>,
     /// Write gyro.csv and star.csv as mission telemetry (`padstream-telemetry-*/1`: UTC
     /// ISO-8601 stamps, rates in deg/s, scalar-first body → inertial quaternions,
-    /// cross-boresight/boresight sigma in arcsec) instead of the simulator's own dialect.
+    /// cross-boresight/boresight sigma in arcsec) instead of the simulator's own dialect. Star
+    /// vectors and gyro packages are always written in the dialect's own forms.
     #[arg(long)]
     telemetry: bool,
 }
