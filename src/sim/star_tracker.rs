@@ -34,6 +34,9 @@ pub struct CatalogStar {
 pub struct StarCatalog {
     /// The stars, in the order drawn.
     pub stars: Vec<CatalogStar>,
+    /// Indices of `stars` by increasing inertial z (sine of the declination): a field's stars
+    /// lie in one band of it, so a frame looks at a few percent of the sky, not all of it.
+    by_z: Vec<usize>,
 }
 
 impl StarCatalog {
@@ -46,7 +49,29 @@ impl StarCatalog {
                 magnitude: brightest + (faintest - brightest) * rng.random::<f64>(),
             })
             .collect();
-        StarCatalog { stars }
+        StarCatalog::new(stars)
+    }
+
+    /// A catalog of these stars.
+    pub fn new(stars: Vec<CatalogStar>) -> StarCatalog {
+        let mut by_z: Vec<usize> = (0..stars.len()).collect();
+        by_z.sort_by(|&a, &b| stars[a].direction.z.total_cmp(&stars[b].direction.z));
+        StarCatalog { stars, by_z }
+    }
+
+    /// The stars whose declination is within `radius` of that of the unit `centre` (a superset
+    /// of those within `radius` of it: a declination difference never exceeds the angle).
+    fn band(&self, centre: &Vector3<f64>, radius: f64) -> impl Iterator<Item = &CatalogStar> {
+        use std::f64::consts::FRAC_PI_2;
+        let dec = centre.z.clamp(-1.0, 1.0).asin();
+        let lo = (dec - radius).max(-FRAC_PI_2).sin();
+        let hi = (dec + radius).min(FRAC_PI_2).sin();
+        let z = |&i: &usize| self.stars[i].direction.z;
+        let start = self.by_z.partition_point(|i| z(i) < lo);
+        let end = self.by_z.partition_point(|i| z(i) <= hi);
+        self.by_z[start..end.max(start)]
+            .iter()
+            .map(|&i| &self.stars[i])
     }
 }
 
@@ -97,9 +122,11 @@ impl StarTracker {
     ) -> Vec<StarObservation> {
         let a = attitude_matrix(attitude);
         let cos_fov = self.fov_half_angle_rad.cos();
+        // The band is searched with a hair of margin: a star on the field's edge is then
+        // decided by the same cone test as without the index.
+        let boresight = a.transpose() * self.boresight;
         let mut seen: Vec<(&CatalogStar, Vector3<f64>)> = catalog
-            .stars
-            .iter()
+            .band(&boresight, self.fov_half_angle_rad + 1e-9)
             .filter(|s| s.magnitude <= self.magnitude_limit)
             .map(|s| (s, a * s.direction))
             .filter(|(_, b)| b.dot(&self.boresight) >= cos_fov)
@@ -190,6 +217,40 @@ mod tests {
         let want = 20_000.0 * 5.0 / 6.0 * (1.0 - t.fov_half_angle_rad.cos()) / 2.0;
         let mean = total as f64 / frames as f64;
         assert!((mean - want).abs() < 1.5, "{mean} vs {want}");
+    }
+
+    #[test]
+    fn the_declination_index_finds_what_a_full_scan_finds() {
+        // Any pointing, the poles included: the stars a frame reports are the brightest of a
+        // scan of the whole catalog, in the same order.
+        let catalog = StarCatalog::generate(17, 20_000, 1.0, 7.0);
+        let mut t = tracker();
+        let mut rng = ChaCha20Rng::seed_from_u64(18);
+        let mut poles = vec![
+            rotq(&Vector3::zeros()),
+            rotq(&(Vector3::x() * std::f64::consts::PI)),
+        ];
+        poles.extend((0..300).map(|_| random_attitude(&mut rng)));
+        for (k, q) in poles.iter().enumerate() {
+            t.boresight = if k % 2 == 0 {
+                Vector3::z()
+            } else {
+                Vector3::new(0.6, 0.0, 0.8)
+            };
+            let a = attitude_matrix(q);
+            let mut all: Vec<&CatalogStar> = catalog
+                .stars
+                .iter()
+                .filter(|s| s.magnitude <= t.magnitude_limit)
+                .filter(|s| (a * s.direction).dot(&t.boresight) >= t.fov_half_angle_rad.cos())
+                .collect();
+            all.sort_by(|x, y| x.magnitude.total_cmp(&y.magnitude));
+            all.truncate(t.max_stars);
+            let seen = t.observe(&catalog, q, &mut rng);
+            let want: Vec<Vector3<f64>> = all.iter().map(|s| s.direction).collect();
+            let got: Vec<Vector3<f64>> = seen.iter().map(|o| o.reference).collect();
+            assert_eq!(got, want, "pointing {k}");
+        }
     }
 
     #[test]
