@@ -7,7 +7,9 @@
 //!   spacecraft's ground system exports it, whose header declares the time form, time system,
 //!   units, quaternion convention and sigma form; every record is converted on input to the
 //!   library's form (TAI mission time, body-frame angle increments in rad, inertial → body
-//!   quaternions, per-axis sigma in rad).
+//!   quaternions, per-axis sigma in rad). The star dialect has a star-vector form, solved by
+//!   QUEST on input (`formats::star_vector_file`), and the gyro dialect a gyro-package form,
+//!   one column per skewed gyro, combined to the body frame on input (`formats::gyro_axes_file`).
 //!
 //! Every data line is checked (formats::validation): a bad one is rejected with file, line,
 //! column and reason, and the policy skips it or stops the read.
