@@ -373,12 +373,7 @@ fn a_gyro_package_file_goes_through_the_pipeline_with_its_switch_reported() {
     assert!(launch_text.contains("data = "));
     std::fs::write(&launch, launch_text).unwrap();
     let out = dir.join("run");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args(["launch", launch.to_str().unwrap(), "--out"])
-        .arg(&out)
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
+    let o = common::launch_output(&launch, &out, &[]);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     assert!(

@@ -5,9 +5,8 @@
 mod common;
 
 use std::path::PathBuf;
-use std::process::Command;
 
-use common::{SPLICING_NODES, launched, offline, ok, padstream, summary};
+use common::{SPLICING_NODES, launch_output, launched, offline, ok, padstream, summary};
 use serde_json::Value;
 
 /// The gaps of a summary as `(cause, start, end, state)`, the detector's decisions.
@@ -249,12 +248,7 @@ fn an_unanswered_splice_times_out_in_mission_time() {
     let launch = tmp.path().join("deaf_batch.toml");
     std::fs::write(&launch, text).unwrap();
     let out = tmp.path().join("run");
-    let o = Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args(["launch", launch.to_str().unwrap(), "--out"])
-        .arg(&out)
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
+    let o = launch_output(&launch, &out, &[]);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(
         !o.status.success(),

@@ -5,7 +5,7 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use common::{SPLICING_NODES, ok, padstream};
 use padstream::formats::telemetry_export::{
@@ -49,17 +49,7 @@ fn offline(launch: &Path, out: &Path, extra: &[&str]) -> Output {
 }
 
 fn launched(launch: &Path, out: &Path, extra: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args([
-            "launch",
-            launch.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .args(extra)
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap()
+    common::launch_output(launch, out, extra)
 }
 
 fn summary(out: &Path) -> Value {

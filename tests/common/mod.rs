@@ -90,3 +90,20 @@ pub fn launched(launch: &Path, out: &Path, speed: &str) -> Vec<u8> {
     ok(o);
     std::fs::read(out.join("product.csv")).unwrap()
 }
+
+/// `padstream launch LAUNCH --out OUT EXTRA…` through the processes, with warnings logged; its
+/// output, to look at the exit status and stderr.
+#[allow(dead_code)]
+pub fn launch_output(launch: &Path, out: &Path, extra: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_padstream"))
+        .args([
+            "launch",
+            launch.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(extra)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap()
+}
