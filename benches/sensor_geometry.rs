@@ -7,9 +7,9 @@
 //! samples) against `nominal_one_orbit`, the same orbit with attitude frames.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use padstream::gyro_geometry::{AxesSample, Mounting};
-use padstream::quest::{q_method, quest};
 use padstream::scenario::Scenario;
+use padstream::sensors::gyro_geometry::{AxesSample, Mounting};
+use padstream::sensors::quest::{q_method, quest};
 use padstream::sim::Simulation;
 use padstream::time::MissionTime;
 use padstream_messages::GyroStatus;

@@ -226,7 +226,7 @@ struct RawSplice {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SpliceConfig {
     /// Gap detection (`[gaps] threshold` s, default 10; `close_after` frames, default 1).
-    pub gaps: crate::gap_detector::GapSettings,
+    pub gaps: crate::offline::GapSettings,
     /// The splice (`[splice] method` = rts15|rts6|batch15|batch6, `pre_margin`/`post_margin`
     /// s, default 1500 each).
     pub splice: crate::offline::SpliceSettings,
@@ -240,7 +240,7 @@ pub struct SpliceConfig {
 impl Default for SpliceConfig {
     fn default() -> Self {
         SpliceConfig {
-            gaps: crate::gap_detector::GapSettings::default(),
+            gaps: crate::offline::GapSettings::default(),
             splice: crate::offline::SpliceSettings::default(),
             retention_s: 17_400.0,
             timeout_s: 1800.0,
@@ -444,7 +444,7 @@ impl Launch {
         if let Some(m) = &raw.splice.method {
             let method: crate::offline::Method =
                 m.parse().map_err(|e: String| invalid("splice.method", e))?;
-            if crate::wire::method_code(method).is_none() {
+            if !method.splices() {
                 return Err(invalid(
                     "splice.method",
                     format!("`{m}` does not splice (rts15, rts6, batch15, batch6)"),

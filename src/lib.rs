@@ -1,9 +1,19 @@
 //! padstream: precision attitude determination for spacecraft.
 //!
-//! The core library holds everything numerical and nothing of the bus: the attitude conventions
-//! ([`attitude`]), the gyro error model and noise vocabulary ([`gyro_model`]), the telemetry
-//! simulator ([`sim`]) with its scenario files ([`scenario`]), the telemetry file formats
-//! ([`formats`]) and noise analysis ([`noise`]). The streaming services call exactly this code.
+//! The core library holds everything numerical and nothing of the bus; the streaming services
+//! call exactly this code. Its modules form layers, each using only those below it:
+//!
+//! 1. Conventions: [`units`], mission [`time`] (with the files' calendar stamps),
+//!    [`attitude`].
+//! 2. Records: [`telemetry`] (gyro samples, star frames, truth as the library holds them).
+//! 3. Sensors and estimators: [`sensors`] (gyro error model, gyro geometry, QUEST, star
+//!    vectors, Sun and Moon), [`estimators`] (EKF, batch, smoother), the simulator [`sim`].
+//! 4. Runs of them: [`scenario`] files, the [`offline`] estimate-detect-splice pipeline,
+//!    accuracy [`metrics`].
+//! 5. Files: the telemetry, product and recording [`formats`], and [`noise`] analysis of gyro
+//!    files.
+//! 6. [`launch`] files, then the bus [`nodes`]' logic and their one-process composition.
+//! 7. Reports: the dissertation's [`tables`], and [`plot`]s.
 //!
 //! Conventions (architecture.md "Conventions", algorithms.md §1): SI units inside (rad, rad/s,
 //! s, integer ns for time stamps); quaternions are the Markley–Crassidis attitude quaternion
@@ -13,30 +23,18 @@
 #![forbid(unsafe_code)]
 
 pub mod attitude;
-pub mod ephemeris;
 pub mod estimators;
 pub mod formats;
-pub mod gap_detector;
-pub mod gyro_geometry;
-pub mod gyro_model;
-pub mod latency;
 pub mod launch;
 pub mod metrics;
+pub mod nodes;
 pub mod noise;
 pub mod offline;
-pub mod pipeline;
 pub mod plot;
-pub mod product_files;
-pub mod product_stream;
-pub mod quest;
-pub mod recording;
 pub mod scenario;
+pub mod sensors;
 pub mod sim;
-pub mod splice_engine;
-pub mod star_vectors;
-pub mod streaming;
 pub mod tables;
 pub mod telemetry;
 pub mod time;
 pub mod units;
-pub mod wire;

@@ -58,6 +58,12 @@ impl Method {
             Method::Rts15 => "rts15",
         }
     }
+
+    /// Whether the method can splice a gap: the batches and smoothers, which use the stars
+    /// after a gap as well as before it; not the EKFs.
+    pub fn splices(self) -> bool {
+        !matches!(self, Method::Ekf6 | Method::Ekf15)
+    }
 }
 
 impl fmt::Display for Method {
@@ -144,6 +150,24 @@ impl DetectedGap {
     /// Whether `t` lies strictly inside the interval (the epochs the splice replaces).
     pub fn contains(&self, t: MissionTime) -> bool {
         self.start < t && t < self.end
+    }
+}
+
+/// How gaps are found: the settings of [`detect_gaps`] and of the streaming gap detector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GapSettings {
+    /// Longest interval without a valid frame that is not a gap, ns (default 10 s).
+    pub threshold_ns: i64,
+    /// Consecutive valid frames that end a gap (default 1).
+    pub close_after: u32,
+}
+
+impl Default for GapSettings {
+    fn default() -> Self {
+        GapSettings {
+            threshold_ns: 10_000_000_000,
+            close_after: 1,
+        }
     }
 }
 

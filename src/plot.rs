@@ -13,8 +13,8 @@ use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
 use crate::estimators::Estimate;
-use crate::gyro_model::{GyroCalibration, calibration_terms};
 use crate::metrics::errors;
+use crate::sensors::gyro_model::{GyroCalibration, calibration_terms};
 use crate::telemetry::{StarlessInterval, TruthSample};
 use crate::units::ARCSEC;
 

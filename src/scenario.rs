@@ -12,19 +12,19 @@ use padstream_messages::StarStatus;
 use serde::{Deserialize, Serialize};
 
 use crate::attitude::{Quat, attitude_matrix, rotq};
-use crate::ephemeris::Exclusion;
-use crate::formats::timestamps::{TimeSystem, parse_iso};
-use crate::gyro_geometry::Mounting;
-use crate::gyro_model::{GyroCalibration, GyroNoise};
+use crate::sensors::ephemeris::Exclusion;
+use crate::sensors::gyro_geometry::Mounting;
+use crate::sensors::gyro_model::{GyroCalibration, GyroNoise};
+use crate::sensors::star_vectors::MAX_STARS_PER_FRAME;
 use crate::sim::blinding::{Geometry, geometric_starless};
 use crate::sim::body_motion::{AxisSlew, Jitter, JitterMode};
 use crate::sim::orbit::{AngleOscillation, OrbitConfig, OrbitMotion};
 use crate::sim::star_tracker::{StarCatalog, StarTracker};
 use crate::sim::truth::TruthModel;
 use crate::sim::{GyroAxesModel, SimConfig, StarVectorModel};
-use crate::star_vectors::MAX_STARS_PER_FRAME;
 use crate::telemetry::StarlessInterval;
 use crate::time::MissionTime;
+use crate::time::calendar::{TimeSystem, parse_iso};
 
 fn check_axes(a: &GyroAxesConfig, errors: &GyroErrorsConfig, duration: f64) -> Check {
     if *errors != GyroErrorsConfig::default() {

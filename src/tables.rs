@@ -10,10 +10,10 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use crate::estimators::{Estimate, EstimateError, FilterTuning};
-use crate::gyro_model::calibration_terms;
 use crate::metrics::{Metrics, in_gaps, metrics};
 use crate::offline::{Method, SpliceSettings, estimate, splice};
 use crate::scenario::{Scenario, ScenarioError};
+use crate::sensors::gyro_model::calibration_terms;
 use crate::sim::{SimData, Simulation};
 
 /// Why the tables could not be made.
@@ -164,11 +164,12 @@ fn run_scenario(dir: &Path, name: &str, seed: Option<u64>) -> Result<Outcome, Ta
         let e: Vec<Estimate> = p.rows.iter().map(|r| r.estimate).collect();
         spliced.push((whole(&e), has_gaps.then(|| gap_only(&e))));
     }
-    let product = crate::pipeline::product_rows(&d, 15, &crate::launch::SpliceConfig::default())
-        .map_err(|e| TablesError::Pipeline {
-            scenario: name.to_string(),
-            reason: e.to_string(),
-        })?;
+    let product =
+        crate::nodes::one_process::product_rows(&d, 15, &crate::launch::SpliceConfig::default())
+            .map_err(|e| TablesError::Pipeline {
+                scenario: name.to_string(),
+                reason: e.to_string(),
+            })?;
     let e: Vec<Estimate> = product.rows.iter().map(|r| r.estimate).collect();
     let streamed = (whole(&e), has_gaps.then(|| gap_only(&e)));
     let target = s

@@ -5,10 +5,10 @@
 //! physics of our simulator allows, the test says so and docs/accuracy.md explains it.
 
 use padstream::estimators::FilterTuning;
-use padstream::gyro_model::calibration_terms;
 use padstream::metrics::{Metrics, in_gaps, metrics};
 use padstream::offline::{Method, SpliceSettings, estimate, splice};
 use padstream::scenario::Scenario;
+use padstream::sensors::gyro_model::calibration_terms;
 use padstream::sim::{SimData, Simulation};
 use padstream::units::ARCSEC;
 

@@ -5,11 +5,11 @@ mod common;
 
 use common::{ok, padstream};
 
-use padstream::gyro_model::GyroNoise;
 use padstream::noise::allan::TauGrid;
 use padstream::noise::input::from_samples;
 use padstream::noise::report::analyse;
 use padstream::scenario::Scenario;
+use padstream::sensors::gyro_model::GyroNoise;
 use padstream::sim::Simulation;
 
 /// Cases 1–4 of the dissertation (13 000 s at 10 Hz, chapter 5's noise), three seeds each, the

@@ -5,13 +5,12 @@
 
 use std::path::Path;
 
-use padstream::formats::sensor_input::{
-    TELEMETRY_GYRO_FORMAT, TELEMETRY_STAR_FORMAT, parse_gyro_input, parse_star_input,
-};
-use padstream::formats::timestamps::{TaiNs, TimeSystem, format_tai, parse_iso, parse_seconds};
+use padstream::formats::recording::Recording;
+use padstream::formats::sensor_input::{parse_gyro_input, parse_star_input};
+use padstream::formats::telemetry_header::{TELEMETRY_GYRO_FORMAT, TELEMETRY_STAR_FORMAT};
 use padstream::formats::validation::{InputOptions, InputReport};
-use padstream::recording::Recording;
 use padstream::telemetry::StarReading;
+use padstream::time::calendar::{TaiNs, TimeSystem, format_tai, parse_iso, parse_seconds};
 use proptest::prelude::*;
 
 const GYRO_HEADER: &str = "# padstream-telemetry-gyro/1

@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use padstream::recording::Recording;
+use padstream::formats::recording::Recording;
 
 fn padstream_env(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_padstream"))

@@ -3,8 +3,8 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use padstream::gyro_model::GyroNoise;
 use padstream::scenario::Scenario;
+use padstream::sensors::gyro_model::GyroNoise;
 use padstream::sim::Simulation;
 use padstream::units::ARCSEC;
 use padstream_messages::StarStatus;

@@ -196,8 +196,8 @@ fn star_vector_files_read_back_exactly_and_reject_bad_frames() {
 /// byte for byte as offline.
 #[test]
 fn a_low_beta_day_has_one_sun_gap_per_orbit_detected_and_spliced() {
-    use padstream::ephemeris::beta_angle;
-    use padstream::formats::timestamps::{TaiNs, TimeSystem, parse_iso};
+    use padstream::sensors::ephemeris::beta_angle;
+    use padstream::time::calendar::{TaiNs, TimeSystem, parse_iso};
     let path = Path::new("launch/scenarios/low_beta_day.toml");
     let scenario = Scenario::from_file(path).unwrap();
     assert!(
@@ -276,7 +276,7 @@ fn a_low_beta_day_has_one_sun_gap_per_orbit_detected_and_spliced() {
 /// the standard error is ≤ 0.015). The switch is reported by the simulator.
 #[test]
 fn four_skewed_gyros_combine_to_the_body_frame_through_a_switch() {
-    use padstream::gyro_geometry::AxisSwitch;
+    use padstream::sensors::gyro_geometry::AxisSwitch;
     let scenario = Scenario::from_file(Path::new("launch/scenarios/icesat_gyros.toml")).unwrap();
     let sim = Simulation::new(scenario.sim_config().unwrap());
     let truth_model = sim.truth_model().clone();

@@ -2,9 +2,9 @@
 
 use nalgebra::Vector3;
 use padstream::attitude::{attitude_error, propagate};
-use padstream::gyro_model::GyroNoise;
 use padstream::noise::allan::overlapping_adev_from_angle;
 use padstream::scenario::{GyroErrorsConfig, Scenario};
+use padstream::sensors::gyro_model::GyroNoise;
 use padstream::sim::Simulation;
 use padstream::sim::truth::TruthModel;
 use padstream::units::ARCSEC;

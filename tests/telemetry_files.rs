@@ -11,7 +11,7 @@ use common::{SPLICING_NODES, ok, padstream};
 use padstream::formats::telemetry_export::{
     ExportLayout, GyroForm, TimeForm, export_gyro, export_star,
 };
-use padstream::formats::timestamps::{TaiNs, TimeSystem, parse_iso};
+use padstream::time::calendar::{TaiNs, TimeSystem, parse_iso};
 use serde_json::Value;
 
 const SAMPLE: &str = "launch/telemetry/sample";

@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use libfuzzer_sys::fuzz_target;
-use padstream::recording::Recording;
+use padstream::formats::recording::Recording;
 
 fuzz_target!(|data: &[u8]| {
     let _ = Recording::from_reader(data, Path::new("fuzz.padrec"));

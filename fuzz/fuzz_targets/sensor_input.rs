@@ -6,7 +6,7 @@
 
 use libfuzzer_sys::fuzz_target;
 use padstream::formats::sensor_input::{parse_gyro_input, parse_star_input};
-use padstream::formats::timestamps::{TaiNs, TimeSystem, parse_iso, parse_seconds};
+use padstream::time::calendar::{TaiNs, TimeSystem, parse_iso, parse_seconds};
 use padstream::formats::validation::{InputOptions, OnBadRecord};
 
 const HEADERS: [&[u8]; 6] = [

@@ -16,7 +16,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::attitude::Quat;
-use crate::gyro_model::GyroNoise;
+use crate::sensors::gyro_model::GyroNoise;
 use crate::time::MissionTime;
 use crate::units::ARCSEC;
 
@@ -103,7 +103,7 @@ impl CalibrationEstimate {
     }
 
     /// `[kx, ky, kz, mxy, mxz, myx, myz, mzx, mzy]`, the order of
-    /// [`crate::gyro_model::calibration_terms`].
+    /// [`crate::sensors::gyro_model::calibration_terms`].
     pub fn terms(&self) -> [f64; 9] {
         let (k, m) = (&self.scale_factor, &self.misalignment);
         [k.x, k.y, k.z, m[0], m[1], m[2], m[3], m[4], m[5]]

@@ -12,8 +12,8 @@
 use std::io::{self, Write};
 
 use crate::attitude::to_wire;
-use crate::formats::timestamps::{TaiNs, format_tai};
 use crate::offline::{ProductRow, Source};
+use crate::time::calendar::{TaiNs, format_tai};
 
 /// Rows per segment at most: one hour of 10 Hz data (a segment is buffered until written).
 pub const SEGMENT_ROWS: usize = 36_000;

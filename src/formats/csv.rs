@@ -8,7 +8,7 @@ use padstream_messages::{GyroStatus, StarStatus};
 
 use crate::attitude::{Quat, from_wire, to_wire};
 use crate::estimators::{CalibrationEstimate, Estimate};
-use crate::formats::validation::BadKind;
+use crate::formats::record_errors::{BadKind, ReadError};
 use crate::offline::{Method, ProductRow, Source};
 use crate::telemetry::{
     GyroSample, StarFrame, StarMeasurement, StarReading, StarlessInterval, TruthSample,
@@ -112,31 +112,6 @@ fn quat_at(fields: &[&str], i: usize) -> Result<Quat, FieldError> {
     ];
     from_wire(q, QUATERNION_NORM_TOLERANCE)
         .map_err(|e| field_err(i, BadKind::NonUnitQuaternion, e.to_string()))
-}
-
-/// Why a telemetry file could not be read.
-#[derive(Debug, thiserror::Error)]
-pub enum ReadError {
-    /// The file could not be opened or read.
-    #[error("{file}: {source}")]
-    Io {
-        /// The file.
-        file: String,
-        /// The underlying error.
-        source: io::Error,
-    },
-    /// A line is malformed.
-    #[error("{file}:{line}: {}{reason}", column.as_ref().map(|c| format!("column `{c}`: ")).unwrap_or_default())]
-    Format {
-        /// The file.
-        file: String,
-        /// 1-based line number.
-        line: usize,
-        /// The column, when one field is at fault.
-        column: Option<String>,
-        /// What is wrong.
-        reason: String,
-    },
 }
 
 /// A parsed file: its `key = value` header metadata and its records.

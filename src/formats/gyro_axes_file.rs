@@ -1,5 +1,5 @@
 //! The gyro-package form of the gyro telemetry dialect (`# gyro_axes = …`): one column per
-//! single-axis gyro, combined to the body frame on input (`crate::gyro_geometry`).
+//! single-axis gyro, combined to the body frame on input (`crate::sensors::gyro_geometry`).
 //!
 //! ```text
 //! # padstream-telemetry-gyro/1
@@ -21,9 +21,9 @@ use std::io::Write;
 
 use nalgebra::Vector3;
 
-use crate::formats::sensor_input::TELEMETRY_GYRO_FORMAT;
-use crate::formats::timestamps::format_seconds;
-use crate::gyro_geometry::{AxesSample, Mounting};
+use crate::formats::telemetry_header::TELEMETRY_GYRO_FORMAT;
+use crate::sensors::gyro_geometry::{AxesSample, Mounting};
+use crate::time::calendar::format_seconds;
 
 /// The `gyro_axes` declaration: 3 or 4 unit vectors in the body frame, `x y z` each,
 /// separated by `;`.

@@ -7,9 +7,11 @@
 pub mod aem;
 pub mod csv;
 pub mod gyro_axes_file;
+pub mod record_errors;
+pub mod recording;
 pub mod sensor_input;
 pub mod star_vector_file;
 pub mod telemetry_dir;
 pub mod telemetry_export;
-pub mod timestamps;
+pub mod telemetry_header;
 pub mod validation;

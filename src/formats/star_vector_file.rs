@@ -1,5 +1,5 @@
 //! The star-vector form of the star telemetry dialect (`# form = vectors`): per frame, the
-//! matched stars a tracker reports, solved by QUEST on input (`crate::star_vectors`).
+//! matched stars a tracker reports, solved by QUEST on input (`crate::sensors::star_vectors`).
 //!
 //! ```text
 //! # padstream-telemetry-star/1
@@ -26,18 +26,18 @@ use std::fmt::Write as _;
 use nalgebra::Vector3;
 use padstream_messages::StarStatus;
 
-use crate::formats::csv::ReadError;
-use crate::formats::sensor_input::{
+use crate::formats::record_errors::{BadKind, ReadError};
+use crate::formats::telemetry_header::{
     SensorFile, TELEMETRY_STAR_FORMAT, clock, declared, header_err, mission, unit_scale,
 };
-use crate::formats::timestamps::{TaiNs, format_seconds};
 use crate::formats::validation::{
-    BadKind, Collector, Fault, InputOptions, Sections, check_order, fields, number,
+    Collector, Fault, InputOptions, Sections, check_order, fields, number,
 };
-use crate::quest::StarObservation;
-use crate::star_vectors::{MAX_STARS_PER_FRAME, SolveCounts, StarVectorFrame, solve};
+use crate::sensors::quest::StarObservation;
+use crate::sensors::star_vectors::{MAX_STARS_PER_FRAME, SolveCounts, StarVectorFrame, solve};
 use crate::telemetry::StarFrame;
 use crate::time::MissionTime;
+use crate::time::calendar::{TaiNs, format_seconds};
 
 /// Star directions may be off unit norm by this much (files printed with 7 or more digits).
 pub const UNIT_VECTOR_TOLERANCE: f64 = 1e-6;

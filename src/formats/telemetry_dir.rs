@@ -8,22 +8,21 @@ use std::fs::File;
 use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
 
-pub use crate::formats::csv::ReadError;
 use crate::formats::csv::{CsvWriter, FileMeta, read_csv};
 use crate::formats::gyro_axes_file::GyroAxesWriter;
-use crate::formats::sensor_input::{
-    TELEMETRY_GYRO_FORMAT, TELEMETRY_STAR_FORMAT, gyro_epoch, read_gyro_input, read_star_input,
-};
+pub use crate::formats::record_errors::ReadError;
+use crate::formats::sensor_input::{gyro_epoch, read_gyro_input, read_star_input};
 use crate::formats::star_vector_file::StarVectorWriter;
 use crate::formats::telemetry_export::{ExportLayout, export_gyro, export_star};
-use crate::formats::timestamps::epoch_label;
+use crate::formats::telemetry_header::{TELEMETRY_GYRO_FORMAT, TELEMETRY_STAR_FORMAT};
 use crate::formats::validation::{InputOptions, InputReport};
-use crate::gyro_geometry::AxisSwitch;
 use crate::offline::ProductRow;
 use crate::scenario::{Scenario, ScenarioError};
+use crate::sensors::gyro_geometry::AxisSwitch;
+use crate::sensors::star_vectors::SolveCounts;
 use crate::sim::Simulation;
-use crate::star_vectors::SolveCounts;
 use crate::telemetry::{GyroSample, StarFrame, StarlessInterval, TruthSample};
+use crate::time::calendar::epoch_label;
 
 /// Gyro samples.
 pub const GYRO_FILE: &str = "gyro.csv";

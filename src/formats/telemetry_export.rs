@@ -6,8 +6,8 @@ use std::fmt::Write as _;
 
 use crate::attitude::to_wire;
 use crate::formats::sensor_input::{quaternion_columns, sigma_columns};
-use crate::formats::timestamps::{TaiNs, TimeSystem, format_seconds, format_tai, format_utc};
 use crate::telemetry::{GyroSample, StarFrame, StarReading};
+use crate::time::calendar::{TaiNs, TimeSystem, format_seconds, format_tai, format_utc};
 
 /// How time stamps are written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -10,9 +10,9 @@ use std::fmt;
 
 use serde::Serialize;
 
-use crate::formats::csv::ReadError;
-use crate::gyro_geometry::AxisSwitch;
-use crate::star_vectors::SolveCounts;
+use crate::formats::record_errors::{BadKind, ReadError};
+use crate::sensors::gyro_geometry::AxisSwitch;
+use crate::sensors::star_vectors::SolveCounts;
 
 /// What to do with a bad record.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -95,59 +95,6 @@ impl Default for InputOptions {
             on_bad_record: OnBadRecord::Skip,
             max_rate_rad_s: DEFAULT_MAX_RATE_RAD_S,
             owned: FilesOwned::All,
-        }
-    }
-}
-
-/// Why a record was rejected; the names are what `summary.json` counts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum BadKind {
-    /// Not UTF-8 text.
-    Encoding,
-    /// More or fewer fields than the column line.
-    ColumnCount,
-    /// A field that is not a number.
-    Unparseable,
-    /// NaN or ±Inf.
-    NotFinite,
-    /// A time stamp that cannot be read.
-    Time,
-    /// Earlier than the record before it.
-    TimeBackwards,
-    /// The same time stamp as the record before it.
-    DuplicateTime,
-    /// A quaternion whose norm is off 1 by more than the tolerance.
-    NonUnitQuaternion,
-    /// A star direction whose norm is off 1 by more than the tolerance.
-    NonUnitVector,
-    /// A 1-sigma that is not positive.
-    Sigma,
-    /// A gyro rate above the configured limit.
-    AbsurdRate,
-    /// A status name the format does not have, or fields a blind frame must leave empty.
-    Status,
-    /// The last line has no line feed: the tail of an interrupted write.
-    Truncated,
-}
-
-impl BadKind {
-    /// The snake-case name.
-    pub fn name(self) -> &'static str {
-        match self {
-            BadKind::Encoding => "encoding",
-            BadKind::ColumnCount => "column_count",
-            BadKind::Unparseable => "unparseable",
-            BadKind::NotFinite => "not_finite",
-            BadKind::Time => "time",
-            BadKind::TimeBackwards => "time_backwards",
-            BadKind::DuplicateTime => "duplicate_time",
-            BadKind::NonUnitQuaternion => "non_unit_quaternion",
-            BadKind::NonUnitVector => "non_unit_vector",
-            BadKind::Sigma => "sigma",
-            BadKind::AbsurdRate => "absurd_rate",
-            BadKind::Status => "status",
-            BadKind::Truncated => "truncated",
         }
     }
 }

@@ -12,7 +12,7 @@ use std::path::Path;
 use padstream_messages::GyroStatus;
 
 use super::allan::{Series, integrate};
-use crate::formats::csv::ReadError;
+use crate::formats::record_errors::ReadError;
 use crate::formats::sensor_input::parse_gyro_input;
 use crate::formats::validation::InputOptions;
 use crate::telemetry::GyroSample;

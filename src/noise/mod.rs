@@ -1,6 +1,6 @@
 //! Gyro noise analysis (algorithms.md §9; dissertation ch. 3 and 5): Allan deviations, the
 //! power spectral density, and the coefficients of the shared noise vocabulary
-//! ([`crate::gyro_model::GyroNoise`]) fitted to them.
+//! ([`crate::sensors::gyro_model::GyroNoise`]) fitted to them.
 
 pub mod allan;
 pub mod fit;

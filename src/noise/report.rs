@@ -8,7 +8,7 @@ use super::allan::{AllanPoint, NoiseType, TauGrid, allan, confidence_interval, e
 use super::fit::{NoiseFit, fit};
 use super::input::GyroSeries;
 use super::psd::{Psd, PsdFit, fit_psd, welch};
-use crate::gyro_model::GyroNoise;
+use crate::sensors::gyro_model::GyroNoise;
 
 /// Axis names, body frame.
 pub const AXES: [&str; 3] = ["x", "y", "z"];

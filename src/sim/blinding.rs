@@ -2,19 +2,19 @@
 //!
 //! At every star-tracker instant the boresight is carried to the inertial frame by the true
 //! attitude, the spacecraft sits on the scenario's circular orbit, and the low-precision
-//! ephemerides place the Sun and the Moon ([`crate::ephemeris::blinding`]). Consecutive blinded
+//! ephemerides place the Sun and the Moon ([`crate::sensors::ephemeris::blinding`]). Consecutive blinded
 //! instants of one cause form an interval from the first blinded frame to the first clear one,
 //! so a frame is flagged exactly when the geometry at its own time says so.
 
 use nalgebra::Vector3;
 
 use crate::attitude::attitude_matrix;
-use crate::ephemeris::{Exclusion, blinding};
-use crate::formats::timestamps::TaiNs;
+use crate::sensors::ephemeris::{Exclusion, blinding};
 use crate::sim::orbit::OrbitConfig;
 use crate::sim::truth::TruthModel;
 use crate::telemetry::StarlessInterval;
 use crate::time::MissionTime;
+use crate::time::calendar::TaiNs;
 
 /// Where and how a tracker looks.
 #[derive(Debug, Clone, Copy, PartialEq)]

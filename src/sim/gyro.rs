@@ -4,7 +4,7 @@ use nalgebra::Vector3;
 use rand_chacha::ChaCha20Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::gyro_model::{GyroCalibration, GyroNoise};
+use crate::sensors::gyro_model::{GyroCalibration, GyroNoise};
 
 /// Turns true angle increments into measured ones, carrying the bias random walk and the
 /// angle white noise of the previous readout from one interval to the next.

@@ -20,9 +20,9 @@ use padstream_messages::GyroStatus;
 use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
 
-use crate::gyro_geometry::{AxesSample, AxisSwitch, Mounting, SwitchLog};
-use crate::gyro_model::{GyroCalibration, GyroNoise};
-use crate::star_vectors::{SolveCounts, StarVectorFrame, solve};
+use crate::sensors::gyro_geometry::{AxesSample, AxisSwitch, Mounting, SwitchLog};
+use crate::sensors::gyro_model::{GyroCalibration, GyroNoise};
+use crate::sensors::star_vectors::{SolveCounts, StarVectorFrame, solve};
 use crate::telemetry::{GyroSample, StarFrame, StarlessInterval, TruthSample};
 use crate::time::MissionTime;
 use gyro::{AxesErrorGenerator, GyroErrorGenerator};

@@ -1,5 +1,5 @@
 //! A synthetic star catalog and a star-tracker model that sees it: star vectors, not tidy
-//! attitudes, for QUEST (`crate::quest`).
+//! attitudes, for QUEST (`crate::sensors::quest`).
 //!
 //! - **Catalog.** `count` stars placed uniformly on the celestial sphere, with visual
 //!   magnitudes uniform in `[brightest, faintest]`, all drawn from one ChaCha20 stream of the
@@ -18,7 +18,7 @@ use rand_chacha::ChaCha20Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::attitude::{Quat, attitude_matrix};
-use crate::quest::StarObservation;
+use crate::sensors::quest::StarObservation;
 
 /// One catalog star.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -164,7 +164,7 @@ fn perturb(rng: &mut ChaCha20Rng, b: &Vector3<f64>, sigma: f64) -> Vector3<f64> 
 mod tests {
     use super::*;
     use crate::attitude::{attitude_error, rotq};
-    use crate::quest::{QuestError, quest};
+    use crate::sensors::quest::{QuestError, quest};
 
     fn tracker() -> StarTracker {
         StarTracker {

@@ -1,6 +1,6 @@
 //! `padstream-batch`: the batch/smoother node. Subscribes to the gyro and star streams (with
 //! the star watermarks and both ends) and to the gap detector's events, keeps the last
-//! `[splice] retention` of mission time in `padstream::splice_engine::SpliceEngine`, and
+//! `[splice] retention` of mission time in `padstream::nodes::splice_engine::SpliceEngine`, and
 //! answers each splice request on `<prefix>/splice` once its window's data are in: the chunks
 //! of the spliced segment go back to the requester and, identical, to the product on
 //! `<prefix>/attitude/splice`. It ends after the streams and the gap detector have ended and
@@ -11,10 +11,10 @@ use std::time::Duration;
 use clap::Parser;
 use padstream::estimators::{C6, C15, FilterTuning};
 use padstream::launch::Launch;
+use padstream::nodes::message_conversions::splice_to_chunks;
+use padstream::nodes::splice_engine::{Served, SpliceEngine};
 use padstream::offline::DetectedGap;
-use padstream::splice_engine::{Served, SpliceEngine};
 use padstream::time::MissionTime;
-use padstream::wire::splice_to_chunks;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::rpc::{Active, SpliceServer};
 use padstream_bus::sensors::SensorInputs;

@@ -215,7 +215,7 @@ pub fn replay_node<T: Replayed>(
     stream: Stream,
     buffer: usize,
     pick: fn(&padstream::sim::SimData) -> Vec<T>,
-    recorded: fn(&padstream::recording::Recording) -> Vec<T>,
+    recorded: fn(&padstream::formats::recording::Recording) -> Vec<T>,
     watermarks: bool,
 ) -> Result<(), String> {
     use clap::Parser;
@@ -242,12 +242,13 @@ pub fn replay_node<T: Replayed>(
     // A recording's messages go out as recorded; other sources through the wire conversion.
     let (messages, first_gyro) = match &launch.source {
         padstream::launch::Source::Recording(path) => {
-            let r = padstream::recording::Recording::read(path).map_err(|e| e.to_string())?;
+            let r =
+                padstream::formats::recording::Recording::read(path).map_err(|e| e.to_string())?;
             let first = r.gyro().first().map(|g| (g.time_ns, g.interval_ns));
             (recorded(&r), first)
         }
         _ => {
-            let (source, _) = padstream::pipeline::load_source(&launch)
+            let (source, _) = padstream::nodes::one_process::load_source(&launch)
                 .map_err(|e| format!("loading the run's telemetry: {e}"))?;
             let first = source.gyro.first().map(|g| (g.time.ns(), g.interval_ns));
             (pick(&source), first)

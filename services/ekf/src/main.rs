@@ -7,8 +7,8 @@ use std::time::Duration;
 
 use clap::Parser;
 use padstream::estimators::{C6, C15, FilterTuning};
-use padstream::streaming::FilterNode;
-use padstream::wire::estimate_to_wire;
+use padstream::nodes::filter_node::FilterNode;
+use padstream::nodes::message_conversions::estimate_to_wire;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::sensors::SensorInputs;
 use padstream_bus::{NodeCounters, Sender, WaitSet};

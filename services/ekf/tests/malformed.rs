@@ -7,10 +7,10 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use padstream::estimators::{C15, FilterTuning};
+use padstream::nodes::filter_node::FilterNode;
+use padstream::nodes::message_conversions::{estimate_to_wire, gyro_to_wire, star_to_wire};
 use padstream::scenario::Scenario;
 use padstream::sim::Simulation;
-use padstream::streaming::FilterNode;
-use padstream::wire::{estimate_to_wire, gyro_to_wire, star_to_wire};
 use padstream_bus::Bus;
 use padstream_messages::topics::{RunPrefix, Stream, Topic, qos, run_shm_objects};
 use padstream_messages::wire;

@@ -1,5 +1,5 @@
 //! `padstream-gap-detector`: watches the star stream against the gyro stream's mission time
-//! (`padstream::gap_detector`), publishes gap events on `<prefix>/gap` and its watermark on
+//! (`padstream::nodes::gap_detector`), publishes gap events on `<prefix>/gap` and its watermark on
 //! `<prefix>/gap/watermark` (rows up to it cannot be in a gap not yet announced), and for
 //! every closed or abandoned gap sends a splice request to the batch node over
 //! `<prefix>/splice`, following each answer to its last chunk. A request the batch node lets go
@@ -15,9 +15,9 @@
 use std::time::{Duration, Instant};
 
 use clap::Parser;
-use padstream::gap_detector::GapDetector;
 use padstream::launch::Launch;
-use padstream::wire::method_code;
+use padstream::nodes::gap_detector::GapDetector;
+use padstream::nodes::message_conversions::method_code;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::rpc::{Pending, SpliceClient};
 use padstream_bus::sensors::SensorInputs;

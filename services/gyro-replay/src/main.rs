@@ -2,7 +2,7 @@
 //! mission time, then an end of stream on `<prefix>/gyro/end`. A gyro package's samples arrive
 //! here already combined to the body frame; each change of the gyros in use is logged.
 
-use padstream::wire::gyro_to_wire;
+use padstream::nodes::message_conversions::gyro_to_wire;
 use padstream_messages::topics::{Stream, Topic, qos};
 
 fn main() -> anyhow::Result<()> {
@@ -18,7 +18,7 @@ fn main() -> anyhow::Result<()> {
             }
             d.gyro.iter().map(gyro_to_wire).collect()
         },
-        padstream::recording::Recording::gyro,
+        padstream::formats::recording::Recording::gyro,
         false,
     )
     .map_err(anyhow::Error::msg)

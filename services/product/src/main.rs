@@ -9,12 +9,12 @@ use clap::Parser;
 use std::collections::HashMap;
 
 use anyhow::Context;
+use padstream::nodes::message_conversions::estimate_from_wire;
+use padstream::nodes::one_process::{GAPS_FILE, source_epoch};
+use padstream::nodes::product_assembly::{ProductAssembler, SegmentBuilder};
+use padstream::nodes::product_files::ProductFiles;
 use padstream::offline::ProductRow;
-use padstream::pipeline::{GAPS_FILE, source_epoch};
-use padstream::product_files::ProductFiles;
-use padstream::product_stream::{ProductAssembler, SegmentBuilder};
 use padstream::time::MissionTime;
-use padstream::wire::estimate_from_wire;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::{NodeCounters, Receiver, WaitSet};
 use padstream_messages::topics::{Stream, Topic, qos};
@@ -252,7 +252,7 @@ impl Progress {
     }
 }
 
-/// The receive log `time_ns,wall_ns` (see `padstream::latency`).
+/// The receive log `time_ns,wall_ns` (see `padstream::nodes::latency`).
 fn write_receipts(path: &std::path::Path, receipts: &[(i64, i64)]) -> anyhow::Result<()> {
     use std::io::Write;
     let write = || -> std::io::Result<()> {

@@ -1,6 +1,6 @@
 //! `padstream-recorder`: subscribes to every topic of the run (the sensor streams, the EKF's
 //! estimates and, in a splicing run, the gap events and spliced chunks, with their watermarks
-//! and ends) and writes each message as it arrives to one recording (`padstream::recording`).
+//! and ends) and writes each message as it arrives to one recording (`padstream::formats::recording`).
 //! `padstream replay FILE` republishes the sensor streams of it.
 
 use std::fmt::Debug;
@@ -10,8 +10,8 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 use iceoryx2::prelude::ZeroCopySend;
-use padstream::pipeline::source_epoch;
-use padstream::recording::{Header, Message, Recorder, recorded_topics};
+use padstream::formats::recording::{Header, Message, Recorder, recorded_topics};
+use padstream::nodes::one_process::source_epoch;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::{Bus, NodeCounters, Receiver, WaitGuard, WaitSet};
 use padstream_messages::topics::{Stream, Topic, qos};

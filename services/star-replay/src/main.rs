@@ -4,7 +4,7 @@
 //! file, a scenario with `[star.tracker]`) reach it already solved by QUEST as the run's
 //! telemetry is loaded: the frames carry the QUEST attitude, per-axis sigma and star count.
 
-use padstream::wire::star_to_wire;
+use padstream::nodes::message_conversions::star_to_wire;
 use padstream_messages::topics::{Stream, Topic, qos};
 
 fn main() -> anyhow::Result<()> {
@@ -14,7 +14,7 @@ fn main() -> anyhow::Result<()> {
         Stream::Star,
         qos::STAR_BUFFER,
         |d| d.stars.iter().map(star_to_wire).collect(),
-        padstream::recording::Recording::stars,
+        padstream::formats::recording::Recording::stars,
         true,
     )
     .map_err(anyhow::Error::msg)

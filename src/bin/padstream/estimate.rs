@@ -283,7 +283,7 @@ pub fn run_plot(args: PlotArgs) -> anyhow::Result<()> {
     padstream::plot::attitude_errors(&errors_png, &name, &est, &truth, &gaps)?;
     tracing::info!(file = %errors_png.display(), "attitude errors plotted");
     if let Some(c) = data.true_calibration {
-        let calibration = padstream::gyro_model::GyroCalibration {
+        let calibration = padstream::sensors::gyro_model::GyroCalibration {
             bias: nalgebra::Vector3::zeros(),
             scale_factor: nalgebra::Vector3::new(c[0], c[1], c[2]),
             misalignment: [c[3], c[4], c[5], c[6], c[7], c[8]],

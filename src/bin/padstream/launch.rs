@@ -11,8 +11,9 @@ use std::process::Stdio;
 use anyhow::{Context, bail};
 use padstream::formats::csv::read_csv;
 use padstream::launch::{Launch, NodeKind};
+use padstream::nodes::one_process::{load_source_reported, write_summary};
+use padstream::nodes::product_files::PRODUCT_FILE;
 use padstream::offline::ProductRow;
-use padstream::pipeline::{PRODUCT_FILE, load_source_reported, write_summary};
 use padstream_messages::topics::{RunPrefix, remove_run_resources, run_shm_objects};
 use tokio::io::AsyncBufReadExt;
 use tokio::process::Command;
@@ -321,9 +322,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             tracing::warn!("{report} (listed in summary.json)");
         }
         // The EKF's own rows for the gap-only comparison: the ekf node computes exactly these.
-        let (ekf, _) = padstream::pipeline::run_filter(&launch, &data)?;
-        let gaps_path = out.join(padstream::pipeline::GAPS_FILE);
-        let gaps: Vec<padstream::product_stream::GapSummary> = if launch.splices() {
+        let (ekf, _) = padstream::nodes::one_process::run_filter(&launch, &data)?;
+        let gaps_path = out.join(padstream::nodes::one_process::GAPS_FILE);
+        let gaps: Vec<padstream::nodes::product_assembly::GapSummary> = if launch.splices() {
             let text = std::fs::read_to_string(&gaps_path)
                 .with_context(|| format!("reading {}", gaps_path.display()))?;
             serde_json::from_str(&text)
@@ -331,7 +332,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             Vec::new()
         };
-        let counts = padstream::pipeline::RunCounts {
+        let counts = padstream::nodes::one_process::RunCounts {
             nodes: nodes.into(),
             inputs,
         };
@@ -356,7 +357,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// The mission span `(first, last)` gyro epoch of a scenario source, ns; `None` for a telemetry
 /// directory (the bar then shows mission time without a length).
 fn mission_span(launch: &Launch) -> Option<(i64, i64)> {
-    let s = padstream::pipeline::launch_scenario(launch).ok()??;
+    let s = padstream::nodes::one_process::launch_scenario(launch).ok()??;
     Some((0, (s.duration * 1e9) as i64))
 }
 
@@ -412,9 +413,10 @@ fn report_latency(
     let (Some(gyro), Some(product)) = (gyro, product) else {
         bail!("--latency needs a gyro-replay and a product node");
     };
-    let sent = padstream::latency::read_log(&dir.join(format!("{gyro}.csv")))?;
-    let received = padstream::latency::read_log(&dir.join(format!("{product}.csv")))?;
-    let Some(stats) = padstream::latency::latency_stats(&sent, &received, 10_000_000_000) else {
+    let sent = padstream::nodes::latency::read_log(&dir.join(format!("{gyro}.csv")))?;
+    let received = padstream::nodes::latency::read_log(&dir.join(format!("{product}.csv")))?;
+    let Some(stats) = padstream::nodes::latency::latency_stats(&sent, &received, 10_000_000_000)
+    else {
         bail!("latency: no epoch was both sent and received after the first 10 s");
     };
     println!(

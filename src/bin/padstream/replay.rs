@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use padstream::recording::Recording;
+use padstream::formats::recording::Recording;
 
 /// Arguments of `padstream replay`.
 #[derive(Debug, clap::Args)]

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use padstream::launch::Launch;
-use padstream::pipeline::run_offline;
+use padstream::nodes::one_process::run_offline;
 
 /// Arguments of `padstream run`.
 #[derive(Debug, clap::Args)]

@@ -11,7 +11,7 @@
 
 use padstream_messages::StarStatus;
 
-use crate::quest::{QuestError, StarObservation, quest};
+use crate::sensors::quest::{QuestError, StarObservation, quest};
 use crate::telemetry::{StarFrame, StarMeasurement, StarReading};
 use crate::time::MissionTime;
 

@@ -7,7 +7,7 @@ use padstream_messages::wire;
 use crate::estimators::ekf::EkfStream;
 use crate::estimators::events::{Event, StreamMerger};
 use crate::estimators::{Estimate, EstimateError, FilterTuning};
-use crate::wire::{gyro_from_wire, star_from_wire};
+use crate::nodes::message_conversions::{gyro_from_wire, star_from_wire};
 
 /// A node's message counters (published as `NodeHealth`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -185,9 +185,9 @@ mod tests {
     use crate::estimators::C15;
     use crate::estimators::ekf::run_ekf;
     use crate::estimators::events::merge;
+    use crate::nodes::message_conversions::{gyro_to_wire, star_to_wire};
     use crate::scenario::Scenario;
     use crate::sim::Simulation;
-    use crate::wire::{gyro_to_wire, star_to_wire};
 
     /// Scripted messages, interleaved as a bus delivers them and with malformed ones mixed in:
     /// the bad ones are rejected and counted, and the estimates equal the offline EKF's on the

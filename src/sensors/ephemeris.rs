@@ -16,7 +16,7 @@
 use nalgebra::Vector3;
 use padstream_messages::StarStatus;
 
-use crate::formats::timestamps::TaiNs;
+use crate::time::calendar::TaiNs;
 
 /// Julian date of 1970-01-01T00:00:00 (the `TaiNs` origin).
 const JD_1970: f64 = 2_440_587.5;
@@ -140,7 +140,7 @@ pub fn beta_angle(normal: &Vector3<f64>, at: TaiNs) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::formats::timestamps::{TimeSystem, parse_iso};
+    use crate::time::calendar::{TimeSystem, parse_iso};
 
     fn at(text: &str) -> TaiNs {
         parse_iso(text, TimeSystem::Utc).unwrap()

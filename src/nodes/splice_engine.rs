@@ -20,11 +20,11 @@ use padstream_messages::wire;
 use crate::estimators::ekf::EkfStream;
 use crate::estimators::events::Event;
 use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
+use crate::nodes::filter_node::{Counters, FilterNode, Rejection};
 use crate::offline::{
     DetectedGap, GapReport, GapSplice, Method, SpliceSettings, WindowStart, splice_gap,
     splice_window,
 };
-use crate::streaming::{Counters, FilterNode, Rejection};
 use crate::time::MissionTime;
 
 /// How far the node's data may run ahead of a request (bus queues and the detector's lag, in
@@ -350,12 +350,12 @@ fn epoch_time(e: &Event) -> Option<MissionTime> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gap_detector::GapSettings;
+    use crate::nodes::message_conversions::{gyro_to_wire, star_to_wire};
+    use crate::nodes::one_process::stream_offline;
+    use crate::offline::GapSettings;
     use crate::offline::{ProductRow, Source, apply_splice, splice};
-    use crate::pipeline::stream_offline;
     use crate::scenario::Scenario;
     use crate::sim::{SimData, Simulation};
-    use crate::wire::{gyro_to_wire, star_to_wire};
 
     fn simulate(name: &str, duration: f64) -> SimData {
         let mut s = Scenario::from_file(std::path::Path::new(&format!(

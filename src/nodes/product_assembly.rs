@@ -16,9 +16,9 @@ use std::collections::VecDeque;
 use padstream_messages::wire::{self, gap_kind};
 
 use crate::estimators::Estimate;
+use crate::nodes::message_conversions::{estimate_from_wire, method_of_code};
 use crate::offline::{DetectedGap, Method, ProductRow, Source};
 use crate::time::MissionTime;
-use crate::wire::{estimate_from_wire, method_of_code};
 
 /// A gap's splice as the product receives it.
 #[derive(Debug, Clone, PartialEq)]
@@ -439,12 +439,12 @@ pub fn cause_name(code: u8) -> &'static str {
 mod tests {
     use super::*;
     use crate::estimators::{C15, FilterTuning};
-    use crate::gap_detector::GapSettings;
+    use crate::nodes::message_conversions::{gyro_to_wire, splice_to_chunks, star_to_wire};
+    use crate::nodes::one_process::stream_offline;
+    use crate::offline::GapSettings;
     use crate::offline::{SpliceSettings, apply_splice};
-    use crate::pipeline::stream_offline;
     use crate::scenario::Scenario;
     use crate::sim::Simulation;
-    use crate::wire::{gyro_to_wire, splice_to_chunks, star_to_wire};
 
     /// The node logic fed estimates, gap events, watermarks and chunked splices in a bus-like
     /// interleaving (splices arriving late) writes exactly the offline rows, and holds back

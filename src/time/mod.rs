@@ -3,7 +3,10 @@
 //! Mission time is data (architecture.md, principle 1): every sample carries it, and nothing
 //! numerical reads the wall clock. Integer nanoseconds keep sample epochs exact over a mission
 //! (`i64` ns spans ±292 years), so that "the star frame stamped t_k" is an equality, not a
-//! tolerance.
+//! tolerance. The calendar stamps of files (ISO-8601 in TAI or UTC, decimal seconds from an
+//! epoch) are converted onto it exactly by [`calendar`].
+
+pub mod calendar;
 
 use std::fmt;
 

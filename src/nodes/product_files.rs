@@ -7,12 +7,14 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use crate::formats::aem::{AemHeader, AemWriter, creation_date};
-use crate::formats::csv::CsvWriter;
+use crate::formats::csv::{CsvWriter, FileMeta};
 use crate::formats::telemetry_dir::WriteError;
-use crate::formats::timestamps::{TimeSystem, parse_iso};
 use crate::launch::Launch;
 use crate::offline::ProductRow;
-use crate::pipeline::{PRODUCT_FILE, product_meta};
+use crate::time::calendar::{TimeSystem, parse_iso};
+
+/// The product file of a run, in its output directory.
+pub const PRODUCT_FILE: &str = "product.csv";
 
 /// The AEM product of a run, in its output directory.
 pub const AEM_FILE: &str = "product.aem";
@@ -91,5 +93,23 @@ impl ProductFiles {
         self.csv.finish().map_err(io_at(&self.csv_path))?;
         self.aem.finish().map_err(io_at(&self.aem_path))?;
         Ok(rows)
+    }
+}
+
+/// The header of a run's product file: the same for the offline and the streamed run.
+pub fn product_meta(launch: &Launch, epoch: &str) -> FileMeta {
+    let splice = if launch.splices() {
+        format!(", gaps spliced by {}", launch.splice.splice.method)
+    } else {
+        String::new()
+    };
+    FileMeta {
+        epoch: epoch.to_string(),
+        time_system: "TAI".into(),
+        source: format!(
+            "padstream run, launch `{}`, ekf{}{splice}",
+            launch.name, launch.states
+        ),
+        extra: Vec::new(),
     }
 }

@@ -11,26 +11,8 @@
 use padstream_messages::StarStatus;
 use padstream_messages::wire::{self, GAP_CAUSE_DROPOUT, GapEvent, gap_kind};
 
-use crate::offline::DetectedGap;
+use crate::offline::{DetectedGap, GapSettings};
 use crate::time::MissionTime;
-
-/// How gaps are found.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct GapSettings {
-    /// Longest interval without a valid frame that is not a gap, ns (default 10 s).
-    pub threshold_ns: i64,
-    /// Consecutive valid frames that end a gap (default 1).
-    pub close_after: u32,
-}
-
-impl Default for GapSettings {
-    fn default() -> Self {
-        GapSettings {
-            threshold_ns: 10_000_000_000,
-            close_after: 1,
-        }
-    }
-}
 
 #[derive(Debug, Clone, Copy)]
 struct Open {

@@ -11,29 +11,29 @@ use padstream_messages::wire;
 use serde_json::json;
 
 use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
-use crate::formats::csv::FileMeta;
+use crate::formats::recording::Recording;
 use crate::formats::sensor_input::gyro_epoch;
 use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry_files};
-use crate::formats::timestamps::epoch_label;
 use crate::formats::validation::{FilesOwned, InputOptions, InputReport};
-use crate::gap_detector::{GapDetector, GapSettings};
 use crate::launch::{Launch, Source};
 use crate::metrics::{Metrics, in_gaps, metrics};
+use crate::nodes::filter_node::{Counters, FilterNode};
+use crate::nodes::gap_detector::GapDetector;
+use crate::nodes::message_conversions::splice_to_chunks;
+use crate::nodes::message_conversions::{
+    gyro_from_wire, gyro_to_wire, star_from_wire, star_to_wire,
+};
+use crate::nodes::product_assembly::{GapSummary, ProductAssembler, SegmentBuilder};
+use crate::nodes::splice_engine::{Served, SpliceEngine};
+use crate::offline::GapSettings;
 use crate::offline::{DetectedGap, SpliceSettings};
 use crate::offline::{ProductRow, Source as RowSource};
-use crate::product_stream::{GapSummary, ProductAssembler, SegmentBuilder};
-use crate::recording::Recording;
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::{SimData, Simulation};
-use crate::splice_engine::{Served, SpliceEngine};
-use crate::streaming::{Counters, FilterNode};
+use crate::time::calendar::epoch_label;
 use crate::units::ARCSEC;
-use crate::wire::splice_to_chunks;
-use crate::wire::{gyro_from_wire, gyro_to_wire, star_from_wire, star_to_wire};
 use padstream_messages::wire::gap_kind;
 
-/// The product file of a run, in its output directory.
-pub const PRODUCT_FILE: &str = "product.csv";
 /// The run summary, in its output directory.
 pub const SUMMARY_FILE: &str = "summary.json";
 
@@ -48,7 +48,7 @@ pub enum RunError {
     Read(#[from] ReadError),
     /// The recording could not be read.
     #[error(transparent)]
-    Recording(#[from] crate::recording::RecordingError),
+    Recording(#[from] crate::formats::recording::RecordingError),
     /// The output could not be written.
     #[error(transparent)]
     Write(#[from] WriteError),
@@ -264,24 +264,6 @@ pub fn gap_of(e: &wire::GapEvent) -> DetectedGap {
     }
 }
 
-/// The header of a run's product file: the same for the offline and the streamed run.
-pub fn product_meta(launch: &Launch, epoch: &str) -> FileMeta {
-    let splice = if launch.splices() {
-        format!(", gaps spliced by {}", launch.splice.splice.method)
-    } else {
-        String::new()
-    };
-    FileMeta {
-        epoch: epoch.to_string(),
-        time_system: "TAI".into(),
-        source: format!(
-            "padstream run, launch `{}`, ekf{}{splice}",
-            launch.name, launch.states
-        ),
-        extra: Vec::new(),
-    }
-}
-
 /// The EKF rows of a run that does not splice.
 pub fn ekf_rows(estimates: &[Estimate]) -> Vec<ProductRow> {
     estimates
@@ -483,8 +465,8 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
             gaps: Vec::new(),
         }
     };
-    let product = out.join(PRODUCT_FILE);
-    let mut files = crate::product_files::ProductFiles::create(&out, launch, &epoch)?;
+    let product = out.join(crate::nodes::product_files::PRODUCT_FILE);
+    let mut files = crate::nodes::product_files::ProductFiles::create(&out, launch, &epoch)?;
     files.push(&rows)?;
     let written = files.finish()?;
     let nodes = json!({

@@ -1,0 +1,25 @@
+//! The bus nodes' logic, without the bus: what each service does with each message, so that it
+//! can be tested by feeding scripted messages and composed in one process.
+//!
+//! The services under `services/` are thin loops around these types. The same code runs in
+//! [`one_process`] (`padstream run --offline`), which is why a streamed run equals the offline
+//! one byte for byte (architecture.md, principle 2).
+//!
+//! - [`message_conversions`]: the library's records to and from the bus messages of
+//!   `padstream-messages`.
+//! - [`filter_node`]: validation, the star-watermark merge and the EKF of the filter node.
+//! - [`gap_detector`]: starless intervals found from the star stream as it arrives.
+//! - [`splice_engine`]: the batch node's bounded buffers and splices on request.
+//! - [`product_assembly`]: the product node's row release, with splices put in.
+//! - [`product_files`]: the product CSV and AEM writer the product node and the offline run share.
+//! - [`one_process`]: all of the above composed in stream order, with the run summary.
+//! - [`latency`]: gyro → product latency from the nodes' wall-clock logs.
+
+pub mod filter_node;
+pub mod gap_detector;
+pub mod latency;
+pub mod message_conversions;
+pub mod one_process;
+pub mod product_assembly;
+pub mod product_files;
+pub mod splice_engine;
