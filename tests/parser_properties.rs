@@ -59,6 +59,14 @@ const SIM_GYRO_HEADER: &str = "# padstream-gyro/1
 time_ns,seq,interval_ns,dtheta_x_rad,dtheta_y_rad,dtheta_z_rad,status
 ";
 
+/// 1900-01-01T00:00:00 TAI, ns from 1970: the first accepted instant.
+const FIRST_NS: i64 = -2_208_988_800 * 1_000_000_000;
+/// 2150-12-31T23:59:59.999999999 TAI: the last accepted instant.
+const LAST_NS: i64 = 5_711_817_600 * 1_000_000_000 - 1;
+/// 2100-01-01T00:00:00 TAI, around a century year without 29 February.
+const Y2100_NS: i64 = 4_102_444_800 * 1_000_000_000;
+const DAY_NS: i64 = 86_400 * 1_000_000_000;
+
 fn check_report(r: &InputReport) {
     assert_eq!(r.accepted + r.rejected, r.records, "{r:?}");
     for b in &r.first {
@@ -296,8 +304,15 @@ proptest! {
         check_gyro(text.as_bytes(), &InputOptions::default());
     }
 
+    /// Every instant of the accepted years, 1900-01-01 to the last ns of 2150 (POSIX times
+    /// −2 208 988 800 s and 5 711 817 600 s), and often the first and last days of a century.
     #[test]
-    fn calendar_stamps_round_trip(ns in -2_000_000_000_000_000_000i64..4_000_000_000_000_000_000) {
+    fn calendar_stamps_round_trip(ns in prop_oneof![
+        4 => FIRST_NS..=LAST_NS,
+        1 => FIRST_NS..FIRST_NS + 400 * DAY_NS,
+        1 => LAST_NS - 400 * DAY_NS..=LAST_NS,
+        1 => Y2100_NS - 400 * DAY_NS..Y2100_NS + 400 * DAY_NS,
+    ]) {
         let t = TaiNs(ns);
         prop_assert_eq!(parse_iso(&format_tai(t), TimeSystem::Tai), Ok(t));
     }

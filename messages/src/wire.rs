@@ -805,25 +805,36 @@ mod tests {
         }
     }
 
+    /// The names are the bus contract: iceoryx2 refuses to connect a publisher and a
+    /// subscriber whose payload type names differ, so a plug-in in another language must spell
+    /// exactly these, and a change of layout must change the version.
     #[test]
     fn type_names_are_versioned_and_stable() {
-        // SAFETY: `type_name` only reads the name the derive generated.
-        let names = unsafe {
+        let names = [
+            type_name::<GyroSample>(),
+            type_name::<StarFrame>(),
+            type_name::<AttitudeEstimate>(),
+            type_name::<GapEvent>(),
+            type_name::<SpliceRequest>(),
+            type_name::<SplicedChunk>(),
+            type_name::<NodeHealth>(),
+            type_name::<EndOfStream>(),
+            type_name::<Watermark>(),
+        ];
+        assert_eq!(
+            names,
             [
-                <GyroSample as ZeroCopySend>::type_name(),
-                <StarFrame as ZeroCopySend>::type_name(),
-                <AttitudeEstimate as ZeroCopySend>::type_name(),
-                <GapEvent as ZeroCopySend>::type_name(),
-                <SpliceRequest as ZeroCopySend>::type_name(),
-                <SplicedChunk as ZeroCopySend>::type_name(),
-                <NodeHealth as ZeroCopySend>::type_name(),
-                <EndOfStream as ZeroCopySend>::type_name(),
-                <Watermark as ZeroCopySend>::type_name(),
+                "padstream/GyroSample/v1",
+                "padstream/StarFrame/v1",
+                "padstream/AttitudeEstimate/v1",
+                "padstream/GapEvent/v1",
+                "padstream/SpliceRequest/v1",
+                "padstream/SplicedChunk/v1",
+                "padstream/NodeHealth/v1",
+                "padstream/EndOfStream/v1",
+                "padstream/Watermark/v1",
             ]
-        };
-        for n in names {
-            assert!(n.starts_with("padstream/") && n.ends_with("/v1"), "{n}");
-        }
+        );
     }
 
     #[test]

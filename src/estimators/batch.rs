@@ -301,3 +301,145 @@ pub fn batch<const C: usize, const N: usize>(
     );
     Ok(BatchRun { estimates, report })
 }
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{Matrix2, Vector2, Vector3};
+
+    use super::*;
+    use crate::attitude::{propagate, rotq};
+    use crate::time::NS_PER_S;
+
+    /// A static gyro (measured rate 0, 1 s steps over `span_s`) and star frames every
+    /// `star_every` s whose attitude is `q0` turned about body z by `angle(t)`; all rotations
+    /// share one axis, so they commute and the problem in (epoch angle, bias) is exactly the
+    /// straight-line fit of `angle(t)`, up to the O(Δ³) of `2 sin(Δ/2)` ≈ Δ.
+    fn about_z(span_s: i64, star_every: i64, angle: impl Fn(i64) -> f64) -> (Quat, Vec<Event>) {
+        let q0 = rotq(&Vector3::new(0.3, -0.2, 1.0));
+        let sigma = Vector3::new(1e-6, 1e-6, 2e-6);
+        let mut events = Vec::new();
+        for k in 0..=span_s {
+            let time = MissionTime(k * NS_PER_S);
+            if k % star_every == 0 {
+                let measurement = StarMeasurement {
+                    attitude: propagate(&q0, &Vector3::new(0.0, 0.0, angle(k))),
+                    sigma_rad: sigma,
+                    stars: 0,
+                };
+                events.push(Event::Star { time, measurement });
+            }
+            events.push(Event::Record {
+                time,
+                coasted: false,
+            });
+            if k < span_s {
+                events.push(Event::Propagate {
+                    rate: Vector3::zeros(),
+                    dt: 1.0,
+                    end: MissionTime((k + 1) * NS_PER_S),
+                });
+            }
+        }
+        (q0, events)
+    }
+
+    /// The batch of a linear problem equals its closed-form weighted least squares.
+    ///
+    /// The truth turns at 1e-6 rad/s about z while the gyro reads 0, so the bias is −1e-6
+    /// rad/s; the frames carry fixed errors of up to 3e-6 rad. With the epoch angle `a` and the
+    /// slope `s = −b_z`, the batch minimises `w (φ₀ − a)²` (the prior: the first frame) `+
+    /// Σ w (φᵢ − a − s tᵢ)² + s²/σ_b²`, whose normal matrix `A` and right side are written out
+    /// below; the solution is `A⁻¹ r` and its covariance `A⁻¹`. Tolerances: the angles are
+    /// ≤ 3e-4 rad, so `2 sin(Δ/2)` differs from Δ by < 1e-12 rad, 1e-6 of σ.
+    #[test]
+    fn a_linear_problem_gives_its_closed_form_answer() {
+        let noise = [
+            0.0, 2.5e-6, -1.5e-6, 3e-6, -0.5e-6, 1e-6, -2e-6, 0.5e-6, -3e-6, 2e-6, 0.0,
+        ];
+        let rate = 1e-6;
+        let phi = |k: i64| rate * k as f64 + noise[(k / 20) as usize];
+        let (q0, events) = about_z(200, 20, phi);
+        let tuning = FilterTuning::default();
+        let run = batch::<3, 6>(&events, &tuning, &BatchSettings::default()).unwrap();
+        assert!(run.report.converged, "{:?}", run.report);
+        assert_eq!(run.report.residuals, 3 * 11);
+
+        let w = 1.0 / (2e-6f64 * 2e-6);
+        let wb = 1.0 / (tuning.initial_bias_sigma * tuning.initial_bias_sigma);
+        let mut a = Matrix2::new(w, 0.0, 0.0, wb);
+        let mut r = Vector2::new(w * phi(0), 0.0);
+        for k in (0..=200).step_by(20) {
+            let t = k as f64;
+            a += Matrix2::new(w, w * t, w * t, w * t * t);
+            r += Vector2::new(w * phi(k), w * t * phi(k));
+        }
+        let cov = a.try_inverse().unwrap();
+        let x = cov * r;
+        let (angle, slope) = (x[0], x[1]);
+
+        let first = &run.estimates[0];
+        let last = run.estimates.last().unwrap();
+        assert_eq!(run.estimates.len(), 201);
+        let err = small_angle_error(&q0, &first.attitude);
+        assert!((err.z - angle).abs() < 1e-12, "{} vs {angle}", err.z);
+        assert!(err.x.abs() < 1e-15 && err.y.abs() < 1e-15, "{err}");
+        let bias = first.calibration.bias;
+        assert!((bias.z + slope).abs() < 1e-15, "{} vs {}", bias.z, -slope);
+        // x and y carry round-off only (1e-17 rad/s seen; 1e-9 of the z bias).
+        assert!(bias.x.abs() < 1e-15 && bias.y.abs() < 1e-15, "{bias}");
+        // The slope is near the truth (the noise moves it by ~1e-8 rad/s): the sign is right.
+        assert!((slope - rate).abs() < 0.05 * rate, "{slope}");
+        // Covariance: of the epoch angle, the bias, and at t = 200 s of a + 200 s.
+        let rel = |got: f64, want: f64| (got / want - 1.0).abs();
+        assert!(rel(first.attitude_sigma.z, cov[(0, 0)].sqrt()) < 1e-9);
+        assert!(rel(first.calibration_sigma[2], cov[(1, 1)].sqrt()) < 1e-9);
+        let at_end = cov[(0, 0)] + 2.0 * 200.0 * cov[(0, 1)] + 200.0 * 200.0 * cov[(1, 1)];
+        assert!(rel(last.attitude_sigma.z, at_end.sqrt()) < 1e-9);
+        // The cost at the solution: prior plus star residuals.
+        let cost = w * (phi(0) - angle).powi(2)
+            + wb * slope * slope
+            + (0..=200)
+                .step_by(20)
+                .map(|k| w * (phi(k) - angle - slope * k as f64).powi(2))
+                .sum::<f64>();
+        assert!(
+            rel(run.report.final_cost, cost) < 1e-6,
+            "{:?} vs {cost}",
+            run.report
+        );
+    }
+
+    /// A strongly non-linear problem: the truth turns at 0.014 rad/s about z (2.8 rad over
+    /// the span, a frame every second) while the gyro reads 0. About the prior (zero bias) the
+    /// late residuals `2 sin(Δ/2)` have a slope of only cos(1.4) ≈ 0.17, so the undamped
+    /// Gauss–Newton step overshoots and the cost rises. The safeguard must reject those steps
+    /// and still reach the truth; accepting them lands elsewhere.
+    #[test]
+    fn the_damping_safeguard_rejects_steps_that_raise_the_cost() {
+        let rate = 0.014;
+        let (q0, events) = about_z(200, 1, |k| rate * k as f64);
+        let tuning = FilterTuning {
+            initial_bias_sigma: 1.0,
+            ..FilterTuning::default()
+        };
+        let settings = BatchSettings::default();
+        let run = batch::<3, 6>(&events, &tuning, &settings).unwrap();
+        assert!(run.report.rejected_steps > 0, "{:?}", run.report);
+        assert!(run.report.converged, "{:?}", run.report);
+        let first = &run.estimates[0];
+        // Noise-free frames: the solution is the truth to the step tolerance (1e-3 σ).
+        assert!(
+            (first.calibration.bias.z + rate).abs() < 1e-3 * first.calibration_sigma[2] + 1e-15,
+            "{} vs {}",
+            first.calibration.bias.z,
+            -rate
+        );
+        assert!(small_angle_error(&q0, &first.attitude).norm() < 1e-9);
+        // What is left of the cost is the prior's pull on the bias, (b / σ_b)².
+        assert!(
+            (run.report.final_cost - rate * rate).abs() < 1e-9,
+            "{:?}",
+            run.report
+        );
+    }
+}

@@ -160,6 +160,67 @@ mod tests {
         assert_eq!(m.diagonal(), Vector3::new(1.0, 2.0, 3.0));
     }
 
+    fn calibration(scale: [f64; 3], misalignment: [f64; 6]) -> GyroCalibration {
+        GyroCalibration {
+            bias: Vector3::zeros(),
+            scale_factor: Vector3::from(scale),
+            misalignment,
+        }
+    }
+
+    /// One error term at a time, against numbers worked by hand, so that the forward and the
+    /// inverse model are each pinned on their own (not only against each other). Factors are
+    /// powers of two, so every product is exact and the comparisons are equalities.
+    #[test]
+    fn each_error_term_alone_by_hand() {
+        let zero = Vector3::zeros();
+        // Bias only: dθ_m = dθ + b Δt; 0.5 rad/s over 0.25 s is 0.125 rad.
+        let c = GyroCalibration::default();
+        let b = Vector3::new(0.5, -0.25, 2.0);
+        let dtheta = Vector3::new(0.125, 0.25, -0.375);
+        let m = Vector3::new(0.25, 0.1875, 0.125);
+        assert_eq!(c.measure_increment(&dtheta, &b, 0.25), m);
+        assert_eq!(c.correct_increment(&m, &b, 0.25), Some(dtheta));
+        // Scale factors only: kx = +½ reads 1.5×, ky = −½ reads 0.5×, kz = 1 reads 2×.
+        let c = calibration([0.5, -0.5, 1.0], [0.0; 6]);
+        let dtheta = Vector3::new(0.25, 0.5, -0.125);
+        let m = Vector3::new(0.375, 0.25, -0.25);
+        assert_eq!(c.measure_increment(&dtheta, &zero, 0.1), m);
+        assert_eq!(c.correct_increment(&m, &zero, 0.1), Some(dtheta));
+        // One misalignment: mxy = ½ puts half the y rotation into the x reading.
+        let c = calibration([0.0; 3], [0.5, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let dtheta = Vector3::new(0.0, 2.0, 0.0);
+        assert_eq!(
+            c.measure_increment(&dtheta, &zero, 0.1),
+            Vector3::new(1.0, 2.0, 0.0)
+        );
+        assert_eq!(
+            c.correct_increment(&Vector3::new(1.0, 2.0, 0.0), &zero, 0.1),
+            Some(dtheta)
+        );
+        // mzx = −¼: a rotation about x reads a quarter of it, negated, on z.
+        let c = calibration([0.0; 3], [0.0, 0.0, 0.0, 0.0, -0.25, 0.0]);
+        assert_eq!(
+            c.measure_increment(&Vector3::new(4.0, 0.0, 0.0), &zero, 0.1),
+            Vector3::new(4.0, 0.0, -1.0)
+        );
+        // kx = 1 with mxy = 1: I + M = [[2, 1, 0], [0, 1, 0], [0, 0, 1]], whose inverse is
+        // [[½, −½, 0], [0, 1, 0], [0, 0, 1]]; with b = (1, 0, 0) rad/s over 1 s,
+        // (4, 2, 5) − (1, 0, 0) = (3, 2, 5) ↦ (½, 2, 5).
+        let c = calibration([1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let b = Vector3::new(1.0, 0.0, 0.0);
+        assert_eq!(
+            c.correct_increment(&Vector3::new(4.0, 2.0, 5.0), &b, 1.0),
+            Some(Vector3::new(0.5, 2.0, 5.0))
+        );
+        // A singular I + M (kx = −1: the x gyro reads nothing) has no inverse model.
+        let c = calibration([-1.0, 0.0, 0.0], [0.0; 6]);
+        assert_eq!(
+            c.correct_increment(&Vector3::new(0.0, 1.0, 1.0), &zero, 0.1),
+            None
+        );
+    }
+
     #[test]
     fn inverse_model_recovers_truth() {
         let c = GyroCalibration::table_6_1(10.0);

@@ -370,6 +370,46 @@ mod tests {
         );
     }
 
+    /// The Gregorian century rule: a year divisible by 100 is a leap year only if divisible by
+    /// 400. 1900 and 2100, both inside the accepted years, have no 29 February; 2000 has one.
+    #[test]
+    fn century_years_follow_the_gregorian_rule() {
+        for text in [
+            "1900-02-29T00:00:00",
+            "2100-02-29T00:00:00",
+            "2003-02-29T00:00:00",
+        ] {
+            let e = parse_iso(text, TimeSystem::Tai).unwrap_err().to_string();
+            assert!(e.contains("not a valid date"), "{text}: {e}");
+        }
+        for text in [
+            "2000-02-29T00:00:00",
+            "2004-02-29T00:00:00",
+            "2148-02-29T00:00:00",
+        ] {
+            assert!(parse_iso(text, TimeSystem::Tai).is_ok(), "{text}");
+        }
+        let day = |text: &str| parse_iso(text, TimeSystem::Tai).unwrap().0 / NS_PER_DAY;
+        // One day from 28 February to 1 March in a common century year, two in 2000.
+        assert_eq!(day("1900-03-01T00:00:00") - day("1900-02-28T00:00:00"), 1);
+        assert_eq!(day("2100-03-01T00:00:00") - day("2100-02-28T00:00:00"), 1);
+        assert_eq!(day("2000-03-01T00:00:00") - day("2000-02-28T00:00:00"), 2);
+        // The ends of the accepted years, as days from 1970 (POSIX time of 1900-01-01 is
+        // −2 208 988 800 s, of 2100-01-01 4 102 444 800 s, of 2151-01-01 5 711 817 600 s).
+        assert_eq!(day("1900-01-01T00:00:00"), -2_208_988_800 / 86_400);
+        assert_eq!(day("2100-01-01T00:00:00"), 4_102_444_800 / 86_400);
+        assert_eq!(
+            parse_iso("2150-12-31T23:59:59.999999999", TimeSystem::Tai)
+                .unwrap()
+                .0,
+            5_711_817_600 * NS_PER_S - 1
+        );
+        for text in ["1899-12-31T23:59:59.999999999", "2151-01-01T00:00:00"] {
+            let e = parse_iso(text, TimeSystem::Tai).unwrap_err().to_string();
+            assert!(e.contains("outside the years 1900–2150"), "{text}: {e}");
+        }
+    }
+
     #[test]
     fn utc_moves_onto_tai_across_a_leap_second() {
         // 2016-12-31T23:59:60 UTC exists; TAI − UTC went from 36 to 37 s after it.
