@@ -632,3 +632,204 @@ fn telemetry_star(
         report: c.finish(),
     })
 }
+
+/// Hand-written files with numbers worked out by hand: each declared convention read against
+/// what it must mean, not against this crate's own writer.
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::attitude::to_wire;
+    use crate::telemetry::StarReading;
+
+    const ARCSEC: f64 = 4.84813681109536e-6;
+
+    fn tai(text: &str) -> TaiNs {
+        parse_iso(text, TimeSystem::Tai).unwrap()
+    }
+
+    fn gyro(header: &str, columns: &str, lines: &[&str]) -> SensorFile<GyroSample> {
+        let text = format!(
+            "{TELEMETRY_GYRO_FORMAT}\n{header}{columns}\n{}\n",
+            lines.join("\n")
+        );
+        let f = parse_gyro_input(text.as_bytes(), "g.csv", &InputOptions::default()).unwrap();
+        assert_eq!(f.report.rejected, 0, "{:?}", f.report);
+        f
+    }
+
+    fn star(header: &str, columns: &str, lines: &[&str], epoch: TaiNs) -> SensorFile<StarFrame> {
+        let text = format!(
+            "{TELEMETRY_STAR_FORMAT}\n{header}{columns}\n{}\n",
+            lines.join("\n")
+        );
+        let f =
+            parse_star_input(text.as_bytes(), "s.csv", &InputOptions::default(), epoch).unwrap();
+        assert_eq!(f.report.rejected, 0, "{:?}", f.report);
+        f
+    }
+
+    fn close(got: Vector3<f64>, want: [f64; 3]) {
+        let want = Vector3::from(want);
+        assert!(
+            (got - want).amax() <= 1e-15 * want.amax(),
+            "{got:?} vs {want:?}"
+        );
+    }
+
+    fn valid(f: &StarFrame) -> StarMeasurement {
+        match f.reading {
+            StarReading::Valid(m) => m,
+            StarReading::Blind(c) => panic!("blind ({c:?})"),
+        }
+    }
+
+    /// Rates in deg/s stamped at the end of their interval, UTC: 1 deg/s over 0.1 s is
+    /// 0.1° = π/1800 = 1.7453292519943296e-3 rad, over [t − 0.1 s, t]; in October 2003
+    /// TAI − UTC = 32 s, so the UTC epoch 00:00:00 is 00:00:32 TAI.
+    #[test]
+    fn end_tagged_rates_in_degrees_per_second() {
+        let f = gyro(
+            "# time_system = UTC\n# time = iso8601\n# epoch = 2003-10-01T00:00:00\n\
+             # measurement = rate\n# unit = deg/s\n# period = 0.1\n# time_tag = end\n",
+            "time,x,y,z,status",
+            &[
+                "2003-10-01T00:00:00.200000000Z,1,-2,0.5,valid",
+                "2003-10-01T00:00:00.300000000Z,0,0,36,invalid",
+            ],
+        );
+        assert_eq!(f.epoch, tai("2003-10-01T00:00:32"));
+        let [a, b] = &f.records[..] else {
+            panic!("{:?}", f.records)
+        };
+        assert_eq!(
+            (a.time.ns(), a.interval_ns, a.seq),
+            (100_000_000, 100_000_000, 0)
+        );
+        assert_eq!(
+            (b.time.ns(), b.interval_ns, b.seq),
+            (200_000_000, 100_000_000, 1)
+        );
+        close(
+            a.angle_increment_rad,
+            [
+                1.7453292519943296e-3,
+                -3.490658503988659e-3,
+                8.726646259971648e-4,
+            ],
+        );
+        // 36 deg/s for 0.1 s: 3.6° = π/50; the status travels.
+        close(
+            b.angle_increment_rad,
+            [0.0, 0.0, std::f64::consts::PI / 50.0],
+        );
+        assert_eq!(
+            (a.status, b.status),
+            (GyroStatus::Valid, GyroStatus::Invalid)
+        );
+    }
+
+    /// Increments in arcsec stamped at the start, decimal TAI seconds from the epoch.
+    #[test]
+    fn start_tagged_increments_in_arcsec() {
+        let f = gyro(
+            "# time_system = TAI\n# time = seconds\n# epoch = 2003-10-01T00:00:00\n\
+             # measurement = increment\n# unit = arcsec\n# period = 0.1\n# time_tag = start\n",
+            "time,x,y,z",
+            &["12.5,1,0,-3600"],
+        );
+        assert_eq!(f.epoch, tai("2003-10-01T00:00:00"));
+        let g = &f.records[0];
+        assert_eq!((g.time.ns(), g.interval_ns), (12_500_000_000, 100_000_000));
+        assert_eq!(g.status, GyroStatus::Valid);
+        // 1″ = π / 648 000 rad; 3600″ = 1° = π / 180.
+        close(
+            g.angle_increment_rad,
+            [ARCSEC, 0.0, -std::f64::consts::PI / 180.0],
+        );
+    }
+
+    /// Accumulated angle readouts in degrees: each sample is the difference of two readouts,
+    /// over the interval between their stamps.
+    #[test]
+    fn angle_readouts_are_differenced() {
+        let f = gyro(
+            "# time_system = TAI\n# time = seconds\n# epoch = 2003-10-01T00:00:00\n\
+             # measurement = angle\n# unit = deg\n# period = 0.1\n",
+            "time,x,y,z",
+            &["0.0,0,0,0", "0.1,3.6,0,-1", "0.2,7.2,0,-1"],
+        );
+        let [a, b] = &f.records[..] else {
+            panic!("{:?}", f.records)
+        };
+        assert_eq!((a.time.ns(), a.interval_ns), (0, 100_000_000));
+        assert_eq!((b.time.ns(), b.interval_ns), (100_000_000, 100_000_000));
+        // 3.6° = π/50.
+        close(
+            a.angle_increment_rad,
+            [
+                std::f64::consts::PI / 50.0,
+                0.0,
+                -std::f64::consts::PI / 180.0,
+            ],
+        );
+        close(
+            b.angle_increment_rad,
+            [std::f64::consts::PI / 50.0, 0.0, 0.0],
+        );
+    }
+
+    /// Quaternion conventions against the stated canonical `[x, y, z, w]` (inertial → body,
+    /// scalar last, w ≥ 0): (0.48, 0.6, 0, 0.64) is a unit quaternion (0.2304 + 0.36 + 0.4096).
+    #[test]
+    fn quaternion_conventions_give_the_canonical_attitude() {
+        let epoch = tai("2003-10-01T00:00:32");
+        let common = "# time_system = UTC\n# time = iso8601\n# epoch = 2003-10-01T00:00:00\n";
+        // Scalar first, inertial → body, per-axis sigma in rad: taken as typed.
+        let f = star(
+            &format!(
+                "{common}# quaternion = scalar_first\n# rotation = inertial_to_body\n\
+                 # sigma = per_axis\n# sigma_unit = rad\n"
+            ),
+            "time,qs,qx,qy,qz,sigma_x,sigma_y,sigma_z,status",
+            &[
+                "2003-10-01T00:00:01.000000000Z,0.64,0.48,0.6,0,1e-5,2e-5,3e-5,valid",
+                // The same attitude with all four signs flipped (q and −q are one rotation).
+                "2003-10-01T00:00:02.000000000Z,-0.64,-0.48,-0.6,0,1e-5,2e-5,3e-5,valid",
+                "2003-10-01T00:00:03.000000000Z,,,,,,,,sun",
+            ],
+            epoch,
+        );
+        let [a, b, c] = &f.records[..] else {
+            panic!("{:?}", f.records)
+        };
+        assert_eq!(
+            (a.time.ns(), b.time.ns(), c.time.ns()),
+            (1_000_000_000, 2_000_000_000, 3_000_000_000)
+        );
+        for m in [valid(a), valid(b)] {
+            let q = to_wire(&m.attitude);
+            for (got, want) in q.iter().zip([0.48, 0.6, 0.0, 0.64]) {
+                assert!((got - want).abs() < 1e-15, "{q:?}");
+            }
+            assert_eq!(m.sigma_rad, Vector3::new(1e-5, 2e-5, 3e-5));
+        }
+        assert_eq!(c.reading, StarReading::Blind(StarStatus::Sun));
+        // Scalar last, body → inertial (conjugated on input), cross-boresight/boresight sigma
+        // in arcsec: (1.32″, 19″) about (x and y, z).
+        let f = star(
+            &format!(
+                "{common}# quaternion = scalar_last\n# rotation = body_to_inertial\n\
+                 # sigma = cross_boresight\n# sigma_unit = arcsec\n"
+            ),
+            "time,qx,qy,qz,qs,sigma_cross,sigma_boresight,status",
+            &["2003-10-01T00:00:01.000000000Z,0.48,0.6,0,0.64,1.32,19,valid"],
+            epoch,
+        );
+        let m = valid(&f.records[0]);
+        let q = to_wire(&m.attitude);
+        for (got, want) in q.iter().zip([-0.48, -0.6, 0.0, 0.64]) {
+            assert!((got - want).abs() < 1e-15, "{q:?}");
+        }
+        close(m.sigma_rad, [1.32 * ARCSEC, 1.32 * ARCSEC, 19.0 * ARCSEC]);
+    }
+}

@@ -253,3 +253,158 @@ pub fn export_star(
     }
     out
 }
+
+/// The writer against hand-worked lines, not against this crate's reader.
+#[cfg(test)]
+mod tests {
+    use nalgebra::Vector3;
+    use padstream_messages::GyroStatus;
+
+    use super::*;
+    use crate::attitude::from_wire;
+    use crate::telemetry::StarMeasurement;
+    use crate::time::MissionTime;
+    use crate::time::calendar::parse_iso;
+
+    fn numbers(line: &str, from: usize, to: usize) -> Vec<f64> {
+        line.split(',').collect::<Vec<_>>()[from..to]
+            .iter()
+            .map(|v| v.parse().unwrap())
+            .collect()
+    }
+
+    fn close(got: &[f64], want: &[f64]) {
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(want) {
+            assert!(
+                (g - w).abs() <= 1e-15 * w.abs().max(1e-300),
+                "{got:?} vs {want:?}"
+            );
+        }
+    }
+
+    fn layout(gyro: GyroForm, end_tagged: bool) -> ExportLayout {
+        ExportLayout {
+            gyro,
+            end_tagged,
+            ..ExportLayout::SAMPLE
+        }
+    }
+
+    /// π/1800 rad over [0.1 s, 0.2 s] is 1 deg/s, stamped at 0.2 s: in UTC, 32 s before the
+    /// TAI epoch 2003-10-01T00:00:32 is 00:00:00 UTC.
+    #[test]
+    fn gyro_lines_carry_the_declared_units_and_stamps() {
+        let epoch = parse_iso("2003-10-01T00:00:32", TimeSystem::Tai).unwrap();
+        let sample = GyroSample {
+            time: MissionTime(100_000_000),
+            seq: 0,
+            interval_ns: 100_000_000,
+            angle_increment_rad: Vector3::new(std::f64::consts::PI / 1800.0, 0.0, -ARCSEC),
+            status: GyroStatus::Valid,
+        };
+        let rate = export_gyro(
+            &[sample],
+            epoch,
+            100_000_000,
+            &layout(GyroForm::RateDegS, true),
+            "t",
+        );
+        assert!(
+            rate.contains("# epoch = 2003-10-01T00:00:00.000000000\n"),
+            "{rate}"
+        );
+        assert!(
+            rate.contains("# measurement = rate\n# unit = deg/s\n"),
+            "{rate}"
+        );
+        assert!(rate.contains("# time_tag = end\n"), "{rate}");
+        let line = rate.lines().last().unwrap();
+        assert!(
+            line.starts_with("2003-10-01T00:00:00.200000000Z,"),
+            "{line}"
+        );
+        assert!(line.ends_with(",valid"), "{line}");
+        // −1″ over 0.1 s is −10″/s = −1/360 deg/s.
+        close(&numbers(line, 1, 4), &[1.0, 0.0, -1.0 / 360.0]);
+
+        let start = export_gyro(
+            &[sample],
+            epoch,
+            100_000_000,
+            &layout(GyroForm::IncrementRad, false),
+            "t",
+        );
+        let line = start.lines().last().unwrap();
+        assert!(
+            line.starts_with("2003-10-01T00:00:00.100000000Z,"),
+            "{line}"
+        );
+        close(
+            &numbers(line, 1, 4),
+            &[std::f64::consts::PI / 1800.0, 0.0, -ARCSEC],
+        );
+
+        // Angle readouts: a zero readout at the first start, then the running sum in arcsec.
+        let angle = export_gyro(
+            &[sample],
+            epoch,
+            100_000_000,
+            &layout(GyroForm::AngleArcsec, true),
+            "t",
+        );
+        let lines: Vec<&str> = angle.lines().filter(|l| !l.starts_with('#')).collect();
+        assert_eq!(lines.len(), 3, "{angle}");
+        assert!(lines[1].starts_with("2003-10-01T00:00:00.100000000Z,0e0,0e0,0e0"));
+        assert!(lines[2].starts_with("2003-10-01T00:00:00.200000000Z,"));
+        close(&numbers(lines[2], 1, 4), &[360.0, 0.0, -1.0]);
+    }
+
+    /// The inertial → body attitude (0.48, 0.6, 0, 0.64) written body → inertial and scalar
+    /// first is `0.64, −0.48, −0.6, −0`; sigma (1.32″, 1.32″, 19″) as cross/boresight.
+    #[test]
+    fn star_lines_carry_the_declared_quaternion_and_sigma() {
+        let epoch = parse_iso("2003-10-01T00:00:32", TimeSystem::Tai).unwrap();
+        let frame = StarFrame {
+            time: MissionTime(1_000_000_000),
+            seq: 0,
+            reading: StarReading::Valid(StarMeasurement {
+                attitude: from_wire([0.48, 0.6, 0.0, 0.64], 1e-12).unwrap(),
+                sigma_rad: Vector3::new(1.32, 1.32, 19.0) * ARCSEC,
+                stars: 0,
+            }),
+        };
+        let text = export_star(&[frame], epoch, &ExportLayout::SAMPLE, "t");
+        assert!(
+            text.contains("time,qs,qx,qy,qz,sigma_cross,sigma_boresight,status\n"),
+            "{text}"
+        );
+        let line = text.lines().last().unwrap();
+        assert!(
+            line.starts_with("2003-10-01T00:00:01.000000000Z,"),
+            "{line}"
+        );
+        close(&numbers(line, 1, 5), &[0.64, -0.48, -0.6, 0.0]);
+        close(&numbers(line, 5, 7), &[1.32, 19.0]);
+        let plain = ExportLayout {
+            scalar_first: false,
+            body_to_inertial: false,
+            cross_boresight: false,
+            sigma_arcsec: false,
+            time: TimeForm::Seconds(TimeSystem::Tai),
+            ..ExportLayout::SAMPLE
+        };
+        let text = export_star(&[frame], epoch, &plain, "t");
+        assert!(
+            text.contains("time,qx,qy,qz,qs,sigma_x,sigma_y,sigma_z,status\n"),
+            "{text}"
+        );
+        let line = text.lines().last().unwrap();
+        assert!(line.starts_with("1.000000000,"), "{line}");
+        close(&numbers(line, 1, 5), &[0.48, 0.6, 0.0, 0.64]);
+        close(
+            &numbers(line, 5, 8),
+            &[1.32 * ARCSEC, 1.32 * ARCSEC, 19.0 * ARCSEC],
+        );
+    }
+}
