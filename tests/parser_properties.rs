@@ -5,6 +5,7 @@
 
 use std::path::Path;
 
+use padstream::attitude::to_wire;
 use padstream::formats::recording::Recording;
 use padstream::formats::sensor_input::{parse_gyro_input, parse_star_input};
 use padstream::formats::telemetry_header::{TELEMETRY_GYRO_FORMAT, TELEMETRY_STAR_FORMAT};
@@ -66,6 +67,8 @@ const LAST_NS: i64 = 5_711_817_600 * 1_000_000_000 - 1;
 /// 2100-01-01T00:00:00 TAI, around a century year without 29 February.
 const Y2100_NS: i64 = 4_102_444_800 * 1_000_000_000;
 const DAY_NS: i64 = 86_400 * 1_000_000_000;
+const DEG: f64 = std::f64::consts::PI / 180.0;
+const ARCSEC: f64 = DEG / 3600.0;
 
 fn check_report(r: &InputReport) {
     assert_eq!(r.accepted + r.rejected, r.records, "{r:?}");
@@ -302,6 +305,100 @@ proptest! {
             prop_assert_ne!(s.from, s.to);
         }
         check_gyro(text.as_bytes(), &InputOptions::default());
+    }
+
+    /// Well-formed gyro lines are all accepted, and each sample is what its fields say: the
+    /// rate in deg/s × π/180 × the 0.1 s period, over [stamp − 0.1 s, stamp] (`time_tag =
+    /// end`) on the TAI scale (UTC + 32 s in 2003), from midnight TAI (no epoch declared).
+    /// 1e-15 relative: the conversion is two roundings of a product.
+    #[test]
+    fn well_formed_gyro_lines_are_accepted_with_their_values(
+        rows in prop::collection::vec(
+            (1u32..5, prop::array::uniform3(-50.0f64..50.0), any::<bool>()),
+            1..60,
+        ),
+    ) {
+        let mut text = GYRO_HEADER.to_string();
+        let mut t_ds = 0u32; // tenths of a second after 00:00:00 UTC
+        let mut expected = Vec::new();
+        for (step, v, valid) in &rows {
+            t_ds += step;
+            let stamp = format!(
+                "2003-10-01T00:{:02}:{:02}.{}00000000Z",
+                t_ds / 600,
+                (t_ds / 10) % 60,
+                t_ds % 10
+            );
+            let status = if *valid { "valid" } else { "invalid" };
+            text += &format!("{stamp},{},{},{},{status}\n", v[0], v[1], v[2]);
+            // End of the interval in TAI ns from midnight TAI.
+            let end_ns = (32 * 10 + t_ds as i64) * 100_000_000;
+            expected.push((end_ns - 100_000_000, *v, *valid));
+        }
+        let f = parse_gyro_input(text.as_bytes(), "g.csv", &InputOptions::default())
+            .expect("a well-formed file is read");
+        prop_assert_eq!(f.report.rejected, 0, "{:?}", f.report);
+        prop_assert_eq!(f.records.len(), rows.len());
+        prop_assert_eq!(f.epoch, parse_iso("2003-10-01T00:00:00", TimeSystem::Tai).unwrap());
+        for (g, (start_ns, v, valid)) in f.records.iter().zip(&expected) {
+            prop_assert_eq!(g.time.ns(), *start_ns);
+            prop_assert_eq!(g.interval_ns, 100_000_000);
+            prop_assert_eq!(g.status == padstream_messages::GyroStatus::Valid, *valid);
+            for i in 0..3 {
+                let want = v[i] * DEG * 0.1;
+                let got = g.angle_increment_rad[i];
+                prop_assert!((got - want).abs() <= 1e-15 * want.abs(), "{} vs {}", got, want);
+            }
+        }
+    }
+
+    /// Well-formed star lines are all accepted, and each frame is what its fields say: the
+    /// scalar-first body → inertial quaternion reordered and conjugated to the canonical
+    /// inertial → body, scalar-last, w ≥ 0 form; sigma in arcsec × π/648 000.
+    #[test]
+    fn well_formed_star_lines_are_accepted_with_their_values(
+        rows in prop::collection::vec(
+            (1u32..30, prop::array::uniform4(-1.0f64..1.0), prop::array::uniform3(0.1f64..30.0)),
+            1..60,
+        ).prop_filter("quaternions away from zero", |rows| {
+            rows.iter().all(|(_, q, _)| q.iter().map(|v| v * v).sum::<f64>() > 0.01)
+        }),
+    ) {
+        let mut text = STAR_HEADER.to_string();
+        let mut t = 0u32;
+        let mut expected = Vec::new();
+        for (step, q, sigma) in &rows {
+            t += step;
+            let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let [qs, qx, qy, qz] = q.map(|v| v / n);
+            text += &format!(
+                "{t}.0,{qs},{qx},{qy},{qz},{},{},{},valid\n",
+                sigma[0], sigma[1], sigma[2]
+            );
+            // Inertial → body is the conjugate; the sign makes w ≥ 0.
+            let sign = if qs < 0.0 { -1.0 } else { 1.0 };
+            expected.push((t, [-qx * sign, -qy * sign, -qz * sign, qs * sign], *sigma));
+        }
+        let f = parse_star_input(text.as_bytes(), "s.csv", &InputOptions::default(), TaiNs(0))
+            .expect("a well-formed file is read");
+        prop_assert_eq!(f.report.rejected, 0, "{:?}", f.report);
+        prop_assert_eq!(f.records.len(), rows.len());
+        // The file's epoch is 2003-10-01 TAI; the run's epoch here is the 1970 origin.
+        let epoch = parse_iso("2003-10-01T00:00:00", TimeSystem::Tai).unwrap().0;
+        for (frame, (t, q, sigma)) in f.records.iter().zip(&expected) {
+            prop_assert_eq!(frame.time.ns(), epoch + *t as i64 * 1_000_000_000);
+            let StarReading::Valid(m) = &frame.reading else {
+                return Err(TestCaseError::fail(format!("blind frame at {t}")));
+            };
+            let got = to_wire(&m.attitude);
+            for i in 0..4 {
+                prop_assert!((got[i] - q[i]).abs() < 1e-15, "{:?} vs {:?}", got, q);
+            }
+            for i in 0..3 {
+                let want = sigma[i] * ARCSEC;
+                prop_assert!((m.sigma_rad[i] - want).abs() <= 1e-15 * want);
+            }
+        }
     }
 
     /// Every instant of the accepted years, 1900-01-01 to the last ns of 2150 (POSIX times
