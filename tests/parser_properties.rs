@@ -70,6 +70,16 @@ const DAY_NS: i64 = 86_400 * 1_000_000_000;
 const DEG: f64 = std::f64::consts::PI / 180.0;
 const ARCSEC: f64 = DEG / 3600.0;
 
+/// The records among generated lines: a line starting with `#` after the column line is a
+/// comment and a blank one is skipped (docs/formats.md), so neither is a record. The
+/// arbitrary-field strategies can make either (a damaged first field of `#…`).
+fn records(lines: &[String]) -> u64 {
+    lines
+        .iter()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .count() as u64
+}
+
 fn check_report(r: &InputReport) {
     assert_eq!(r.accepted + r.rejected, r.records, "{r:?}");
     for b in &r.first {
@@ -262,7 +272,7 @@ proptest! {
         }
         let f = parse_gyro_input(text.as_bytes(), "g.csv", &InputOptions::default());
         let f = f.expect("a well-formed header is always read");
-        prop_assert_eq!(f.report.records, lines.len() as u64);
+        prop_assert_eq!(f.report.records, records(&lines));
         check_gyro(text.as_bytes(), &InputOptions::default());
     }
 
@@ -273,7 +283,7 @@ proptest! {
         let text = STAR_HEADER.to_string() + &lines.join("\n") + "\n";
         let f = parse_star_input(text.as_bytes(), "s.csv", &InputOptions::default(), TaiNs(0));
         let f = f.expect("a well-formed header is always read");
-        prop_assert_eq!(f.report.records, lines.len() as u64);
+        prop_assert_eq!(f.report.records, records(&lines));
         check_star(text.as_bytes());
     }
 
@@ -284,7 +294,7 @@ proptest! {
         let text = STAR_VECTOR_HEADER.to_string() + &lines.join("\n") + "\n";
         let f = parse_star_input(text.as_bytes(), "v.csv", &InputOptions::default(), TaiNs(0));
         let f = f.expect("a well-formed header is always read");
-        prop_assert_eq!(f.report.records, lines.len() as u64);
+        prop_assert_eq!(f.report.records, records(&lines));
         prop_assert!(f.report.quest.is_some());
         check_star(text.as_bytes());
     }
@@ -296,7 +306,7 @@ proptest! {
         let text = GYRO_PACKAGE_HEADER.to_string() + &lines.join("\n") + "\n";
         let f = parse_gyro_input(text.as_bytes(), "p.csv", &InputOptions::default());
         let f = f.expect("a well-formed header is always read");
-        prop_assert_eq!(f.report.records, lines.len() as u64);
+        prop_assert_eq!(f.report.records, records(&lines));
         // A switch is a change of the set in use, between accepted samples in time order.
         for w in f.report.gyro_switches.windows(2) {
             prop_assert!(w[1].time_ns > w[0].time_ns);
