@@ -33,7 +33,9 @@ fn default_launch_splices_its_gap_and_equals_offline() {
     let tmp = tempfile::tempdir().unwrap();
     let launch = PathBuf::from("launch/default.toml");
     let reference = offline(&launch, &tmp.path().join("offline"));
+    let started = std::time::Instant::now();
     let product = launched(&launch, &tmp.path().join("max"), "max");
+    let wall_s = started.elapsed().as_secs_f64();
     assert!(
         product == reference,
         "streamed product differs from offline"
@@ -47,7 +49,15 @@ fn default_launch_splices_its_gap_and_equals_offline() {
     assert_eq!(g["consistent"], true, "{g}");
     assert_eq!(g["degraded_rows"], 0);
     assert!(g["spliced_rows"].as_u64().unwrap() > 7900, "{g}");
-    assert!(g["latency_wall_s"].as_f64().is_some(), "{g}");
+    // The wall time from the pipeline passing the gap's close to its rows released happens
+    // inside the run: positive, and shorter than the whole launch took.
+    let latency = g["latency_wall_s"].as_f64().unwrap();
+    assert!(latency > 0.0 && latency < wall_s, "latency {latency} s, run {wall_s} s: {g}");
+    // In mission time the splice arrives once the post margin's data are in: at least the
+    // margin (1500 s) after the gap's end, and before the end of the data (5800 s).
+    let mission = g["latency_mission_s"].as_f64().unwrap();
+    let end = g["end_s"].as_f64().unwrap();
+    assert!(mission >= 1500.0 && end + mission <= 5800.0, "{g}");
     assert_eq!(s["rows_by_source"]["degraded"], 0);
     // Gap-only pointing error: the issue asks for < 0.25 × the EKF's; with this seed the
     // smoother reaches 0.27 (docs/accuracy.md: the 10-seed mean ratio is 0.27, a property of
@@ -142,15 +152,29 @@ cause = "no_stars"
     assert_eq!((d[4].1, d[4].2), (3799.0, 4100.0));
     // The abandoned gap ends at the last gyro epoch.
     assert!((d[5].2 - 5799.9).abs() < 1e-6, "{:?}", d[5]);
-    for g in s["gaps"].as_array().unwrap() {
-        let spliced = g["spliced_rows"].as_u64().unwrap();
-        let degraded = g["degraded_rows"].as_u64().unwrap();
-        assert!(spliced + degraded > 0, "no row of gap {g}");
-        // A degraded gap says why.
-        if degraded > 0 {
-            assert!(g["failure"].is_string(), "{g}");
-        } else {
-            assert_eq!(g["consistent"], true, "{g}");
+    // What each gap must come to (the seed is fixed: ratios seen 0.06, 0.26, 1.02, 0.26, 0.61;
+    // the bounds leave room for another noise draw and fail an engine that degrades or
+    // mis-splices). Every gap is spliced whole, with its end checks consistent:
+    // - 0: the EKF has not converged 30 s in (7.1″ over the gap); the smoother has (0.42″).
+    // - 1, 3: a 200 s Moon gap and a 300 s gap in the high slew, where the EKF drifts 2–5″.
+    // - 2: a 200 s gap 100 s after the Moon gap: the EKF drifts only 0.4″ and the smoother's
+    //   window holds the Moon gap too, so the product need only be no worse (10 %).
+    // - 4: missing frames: a 300 s dropout, 0.72″ → 0.44″.
+    // - 5: no stars to the end (abandoned): nothing after the gap to smooth with, so the
+    //   smoother's backward pass adds nothing and the product is the EKF's, to round-off.
+    let bounds = [0.15, 0.4, 1.1, 0.4, 0.75];
+    let gaps = s["gaps"].as_array().unwrap();
+    for (i, g) in gaps.iter().enumerate() {
+        let metric = |which: &str| g["metrics"][which]["pointing_arcsec"].as_f64().unwrap();
+        let (ekf, product) = (metric("ekf"), metric("product"));
+        let samples = g["metrics"]["product"]["samples"].as_u64().unwrap();
+        assert_eq!(g["degraded_rows"], 0, "gap {i}: {g}");
+        assert!(g["failure"].is_null(), "gap {i}: {g}");
+        assert_eq!(g["consistent"], true, "gap {i}: {g}");
+        assert!(g["spliced_rows"].as_u64().unwrap() >= samples, "gap {i}: {g}");
+        match bounds.get(i) {
+            Some(b) => assert!(product < b * ekf, "gap {i}: product {product}″ vs EKF {ekf}″"),
+            None => assert!((product - ekf).abs() < 1e-9, "gap {i}: {product}″ vs {ekf}″"),
         }
     }
     let product = launched(&launch, &tmp.path().join("max"), "max");
