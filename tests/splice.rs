@@ -52,7 +52,10 @@ fn default_launch_splices_its_gap_and_equals_offline() {
     // The wall time from the pipeline passing the gap's close to its rows released happens
     // inside the run: positive, and shorter than the whole launch took.
     let latency = g["latency_wall_s"].as_f64().unwrap();
-    assert!(latency > 0.0 && latency < wall_s, "latency {latency} s, run {wall_s} s: {g}");
+    assert!(
+        latency > 0.0 && latency < wall_s,
+        "latency {latency} s, run {wall_s} s: {g}"
+    );
     // In mission time the splice arrives once the post margin's data are in: at least the
     // margin (1500 s) after the gap's end, and before the end of the data (5800 s).
     let mission = g["latency_mission_s"].as_f64().unwrap();
@@ -171,10 +174,19 @@ cause = "no_stars"
         assert_eq!(g["degraded_rows"], 0, "gap {i}: {g}");
         assert!(g["failure"].is_null(), "gap {i}: {g}");
         assert_eq!(g["consistent"], true, "gap {i}: {g}");
-        assert!(g["spliced_rows"].as_u64().unwrap() >= samples, "gap {i}: {g}");
+        assert!(
+            g["spliced_rows"].as_u64().unwrap() >= samples,
+            "gap {i}: {g}"
+        );
         match bounds.get(i) {
-            Some(b) => assert!(product < b * ekf, "gap {i}: product {product}″ vs EKF {ekf}″"),
-            None => assert!((product - ekf).abs() < 1e-9, "gap {i}: {product}″ vs {ekf}″"),
+            Some(b) => assert!(
+                product < b * ekf,
+                "gap {i}: product {product}″ vs EKF {ekf}″"
+            ),
+            None => assert!(
+                (product - ekf).abs() < 1e-9,
+                "gap {i}: {product}″ vs {ekf}″"
+            ),
         }
     }
     let product = launched(&launch, &tmp.path().join("max"), "max");
