@@ -223,27 +223,184 @@ fn rtw_scan_hrg_calibration_reaches_the_filter_target() {
     }
 }
 
+/// Where a table's row stands against the dissertation: every cell of the row, ours / the
+/// dissertation's, lies in `[lo, hi]`. Rows we reproduce get a band around 1; rows that differ
+/// for a reason docs/accuracy.md gives get a band around what we get, so that a change in
+/// either direction is seen (the seeds are fixed; bands are ≈ the seen ratios ÷/× 1.3).
+const BANDS: &[(&str, &str, f64, f64)] = &[
+    // Table 6.2, nominal: both EKFs reproduce the dissertation (ratios 0.96–1.00). The
+    // constant-calibration batches cannot represent Table 6.1's rate random walk
+    // (accuracy.md): BATCH6 26–48×, BATCH15 10–44× (yaw).
+    ("Table 6.2", "EKF6", 0.8, 1.25),
+    ("Table 6.2", "EKF15", 0.8, 1.25),
+    ("Table 6.2", "BATCH6", 20.0, 60.0),
+    ("Table 6.2", "BATCH15", 7.0, 57.0),
+    // Table 6.4, high slew with ×10 errors: the 6-state EKF cannot represent the scale
+    // factors and diverges (76–552×); EKF15 0.9–2.6× (roll); the batches as above.
+    ("Table 6.4", "EKF6", 55.0, 720.0),
+    ("Table 6.4", "EKF15", 0.7, 3.4),
+    ("Table 6.4", "BATCH6", 1.0, 18.5),
+    ("Table 6.4", "BATCH15", 21.0, 75.0),
+    // Table 6.5, per-axis slews: EKF15 reproduces (0.81–1.04); EKF6 10–23×.
+    ("Table 6.5", "EKF6", 7.5, 30.0),
+    ("Table 6.5", "EKF15", 0.62, 1.35),
+    ("Table 6.5", "BATCH6", 0.75, 2.6),
+    ("Table 6.5", "BATCH15", 13.0, 43.0),
+    // Table 6.9, 800 s gap: the EKF's drift over the gap is one draw of a random walk, so its
+    // split between roll (2.7×) and pitch (0.16×) is chance; the pointing is 0.49×.
+    ("Table 6.9 —", "EKF6", 0.12, 3.5),
+    ("Table 6.9 —", "EKF15", 0.12, 3.5),
+    ("Table 6.9 —", "BATCH6", 20.0, 60.0),
+    ("Table 6.9 —", "BATCH15", 7.0, 55.0),
+    ("Table 6.9 —", "IN_EKF6", 1.8, 20.0),
+    ("Table 6.9 —", "IN_EKF15", 1.25, 3.4),
+    // The same over the starless samples only (against the dissertation's whole-span row).
+    ("Table 6.9,", "EKF6", 0.3, 6.3),
+    ("Table 6.9,", "EKF15", 0.3, 6.3),
+    ("Table 6.9,", "BATCH6", 1.7, 8.2),
+    ("Table 6.9,", "BATCH15", 2.0, 8.1),
+    ("Table 6.9,", "IN_EKF6", 0.45, 11.0),
+    ("Table 6.9,", "IN_EKF15", 0.3, 4.1),
+    // Table 6.10, starless sweep: both EKFs reproduce the drift (0.85–0.98).
+    ("Table 6.10", "EKF6", 0.7, 1.25),
+    ("Table 6.10", "EKF15", 0.7, 1.25),
+    ("Table 6.10", "BATCH6", 25.0, 46.0),
+    ("Table 6.10", "BATCH15", 6.3, 15.0),
+    // Table 6.11, RTW scan: EKF15 reproduces (1.05–1.17); EKF6's profile differs
+    // (accuracy.md: 197″ against 462″ at 2000 s).
+    ("Table 6.11", "EKF6", 0.22, 7.6),
+    ("Table 6.11", "EKF15", 0.8, 1.5),
+    ("Table 6.11", "BATCH6", 1.5, 2.6),
+    ("Table 6.11", "BATCH15", 43.0, 85.0),
+];
+
+/// The cells of a Markdown table row.
+fn cells(line: &str) -> Vec<&str> {
+    let t = line.trim().trim_start_matches('|').trim_end_matches('|');
+    t.split('|').map(str::trim).collect()
+}
+
+/// The data rows of the table under the heading starting with `### {prefix}`.
+fn table_rows<'a>(text: &'a str, prefix: &str) -> Vec<Vec<&'a str>> {
+    let start = text
+        .find(&format!("### {prefix}"))
+        .unwrap_or_else(|| panic!("no heading {prefix}"));
+    text[start..]
+        .lines()
+        .skip(1)
+        .skip_while(|l| l.trim().is_empty())
+        .take_while(|l| l.starts_with('|'))
+        .skip(2)
+        .map(cells)
+        .collect()
+}
+
+fn number(cell: &str) -> Option<f64> {
+    cell.parse().ok()
+}
+
+/// Every table cell with a dissertation value is bounded: by [`BANDS`] for the pointing
+/// tables, and for Table 6.12 (calibration, ppm) against M* = I − (I + M)⁻¹, what the filters'
+/// model converges to: EKF15 within 100 ppm (55 seen), BATCH15 — which absorbs the rate random
+/// walk into a constant calibration — within 6 000 ppm in the x and y rows (3 933 seen) and
+/// 25 000 in the z row (16 290 seen: mzx), bounds that catch only gross failure.
 #[test]
 fn tables_cover_every_suite_with_numbers() {
     let text =
         padstream::tables::dissertation_tables("launch/scenarios".as_ref(), None, 2, &|_| {})
             .unwrap();
-    for table in ["6.2", "6.4", "6.5", "6.9", "6.10", "6.11", "6.12"] {
-        assert!(
-            text.contains(&format!("### Table {table}")),
-            "Table {table} missing"
-        );
-    }
     assert!(!text.contains("NaN"), "a cell is empty:\n{text}");
-    // Our EKF15 row of Table 6.2 is the nominal result: pointing below 0.6 arcsec.
-    let row = text
-        .lines()
-        .find(|l| l.starts_with("| EKF15 (diss.)"))
-        .unwrap();
-    let ours: f64 = row
-        .split('|')
-        .filter_map(|c| c.trim().parse::<f64>().ok())
-        .nth(7)
-        .unwrap();
-    assert!(ours < 0.6, "{row}");
+    let band = |table: &str, row: &str| {
+        BANDS
+            .iter()
+            .find(|b| b.0 == table && b.1 == row)
+            .map(|b| (b.2, b.3))
+            .unwrap_or_else(|| panic!("no band for {table} {row}"))
+    };
+    let check = |table: &str, row: &str, diss: &[f64], ours: &[f64]| {
+        let (lo, hi) = band(table, row);
+        assert_eq!(diss.len(), ours.len(), "{table} {row}");
+        for (d, o) in diss.iter().zip(ours) {
+            let r = o / d;
+            assert!(
+                (lo..=hi).contains(&r),
+                "{table} {row}: ours {o} / dissertation {d} = {r:.3}, band [{lo}, {hi}]\n{text}"
+            );
+        }
+    };
+    let mut bounded = 0;
+    // Four-column tables: the dissertation's row and ours on one line.
+    for table in [
+        "Table 6.2",
+        "Table 6.4",
+        "Table 6.5",
+        "Table 6.9 —",
+        "Table 6.9,",
+    ] {
+        for c in table_rows(&text, table) {
+            let label = c[0].trim_end_matches(" (diss.)");
+            let diss: Vec<f64> = c[1..5].iter().filter_map(|v| number(v)).collect();
+            if diss.is_empty() {
+                continue;
+            }
+            assert_eq!(c[5], label, "{table}: {c:?}");
+            let ours: Vec<f64> = c[6..10].iter().map(|v| number(v).unwrap()).collect();
+            check(table, label, &diss, &ours);
+            bounded += diss.len();
+        }
+    }
+    // Sweep tables: a dissertation line, then ours.
+    for table in ["Table 6.10", "Table 6.11"] {
+        let rows = table_rows(&text, table);
+        for (i, c) in rows.iter().enumerate() {
+            let Some(label) = c[0].strip_suffix(" (diss.)") else {
+                continue;
+            };
+            let ours = &rows[i + 1];
+            assert_eq!(ours[0], label, "{table}");
+            let parse = |r: &[&str]| {
+                r[1..]
+                    .iter()
+                    .map(|v| number(v).unwrap())
+                    .collect::<Vec<_>>()
+            };
+            check(table, label, &parse(c), &parse(ours));
+            bounded += c.len() - 1;
+        }
+    }
+    // Table 6.12: Given, M*, then (diss., ours) for EKF15 RTW, EKF15 SP2000, BATCH15 RTW and
+    // BATCH15 SP2000.
+    let rows = table_rows(&text, "Table 6.12");
+    assert_eq!(rows.len(), 9);
+    for c in &rows {
+        let v: Vec<f64> = c[1..].iter().map(|v| number(v).unwrap()).collect();
+        let m_star = v[1];
+        let z_row = c[0].starts_with("kz") || c[0].starts_with("mz");
+        for (col, name) in [
+            (3, "EKF15 RTW"),
+            (5, "EKF15 SP2000"),
+            (7, "BATCH15 RTW"),
+            (9, "BATCH15 SP2000"),
+        ] {
+            let limit = match (name.starts_with("EKF"), z_row) {
+                (true, _) => 100.0,
+                (false, false) => 6_000.0,
+                (false, true) => 25_000.0,
+            };
+            let off = (v[col] - m_star).abs();
+            assert!(
+                off <= limit,
+                "Table 6.12 {} {name}: {} ppm vs M* {m_star} (limit {limit})",
+                c[0],
+                v[col]
+            );
+            bounded += 1;
+        }
+    }
+    // 6.2, 6.4, 6.5: 16 cells each; 6.9: 24 twice; 6.10, 6.11: 20 each; 6.12: 36.
+    assert_eq!(
+        bounded,
+        3 * 16 + 2 * 24 + 2 * 20 + 36,
+        "not every cell was bounded"
+    );
 }
