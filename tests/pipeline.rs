@@ -10,6 +10,38 @@ use std::time::Duration;
 
 use common::{ok, padstream};
 
+/// The complete product rows (data lines ending in a line feed) in `path` so far.
+fn complete_rows(path: &Path) -> usize {
+    let Ok(bytes) = std::fs::read(path) else {
+        return 0;
+    };
+    let complete = match bytes.iter().rposition(|&b| b == b'\n') {
+        Some(i) => &bytes[..=i],
+        None => return 0,
+    };
+    // The header's comment lines and the column line are not rows.
+    complete
+        .split(|&b| b == b'\n')
+        .filter(|l| !l.is_empty() && !l.starts_with(b"#") && !l.starts_with(b"time"))
+        .count()
+}
+
+/// Waits (up to 60 s) until the run's product holds at least `n` complete rows: proof that
+/// streaming is under way, not a guess by a fixed sleep. Returns the count seen.
+fn wait_for_rows(path: &Path, n: usize) -> usize {
+    for _ in 0..600 {
+        let rows = complete_rows(path);
+        if rows >= n {
+            return rows;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    panic!("{}: fewer than {n} rows after 60 s", path.display());
+}
+
+/// Rows of the default launch's complete product (5800 s at 10 Hz).
+const FULL_ROWS: usize = 58_000;
+
 fn offline(out: &Path) -> Vec<u8> {
     ok(padstream(&[
         "run",
@@ -92,20 +124,15 @@ fn a_killed_node_fails_the_run_and_leaves_no_shared_memory() {
         .spawn()
         .unwrap();
     let pid = launcher.id();
+    // The kill lands mid-stream: product rows exist before it is sent.
+    let product = tmp.path().join("killed").join("product.csv");
+    let before = wait_for_rows(&product, 200);
     let pattern = format!("padstream-ekf --launch launch/default.toml --prefix r{pid}x");
-    let mut killed = false;
-    for _ in 0..100 {
-        std::thread::sleep(Duration::from_millis(100));
-        let status = Command::new("pkill")
-            .args(["-9", "-f", &pattern])
-            .status()
-            .unwrap();
-        if status.success() {
-            killed = true;
-            break;
-        }
-    }
-    assert!(killed, "no ekf process of the run was found");
+    let status = Command::new("pkill")
+        .args(["-9", "-f", &pattern])
+        .status()
+        .unwrap();
+    assert!(status.success(), "no ekf process of the run was found");
     let out = launcher.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -113,6 +140,12 @@ fn a_killed_node_fails_the_run_and_leaves_no_shared_memory() {
         "the launcher succeeded after a node was killed"
     );
     assert!(stderr.contains("node `ekf` failed"), "{stderr}");
+    // What was written stays; the run is partial.
+    let after = complete_rows(&product);
+    assert!(
+        (before..FULL_ROWS).contains(&after),
+        "{before} rows before the kill, {after} after"
+    );
     let prefix = format!("ps_r{pid}x");
     let left: Vec<_> = std::fs::read_dir("/dev/shm")
         .unwrap()
@@ -155,8 +188,9 @@ fn ctrl_c_stops_the_run_and_cleans_up() {
         }
     }
     assert!(started, "the run's six nodes did not start");
-    // Let them connect and start streaming.
-    std::thread::sleep(Duration::from_secs(2));
+    // The signal lands mid-stream: product rows exist before it is sent.
+    let product = tmp.path().join("interrupted").join("product.csv");
+    let before = wait_for_rows(&product, 200);
     let status = Command::new("kill")
         .args(["-INT", &pid.to_string()])
         .status()
@@ -166,6 +200,11 @@ fn ctrl_c_stops_the_run_and_cleans_up() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "the launcher succeeded after Ctrl-C");
     assert!(stderr.contains("interrupted"), "{stderr}");
+    let after = complete_rows(&product);
+    assert!(
+        (before..FULL_ROWS).contains(&after),
+        "{before} rows before Ctrl-C, {after} after"
+    );
     // The nodes are killed before the launcher exits; give the kernel a moment to reap them.
     let mut left = running();
     for _ in 0..50 {
