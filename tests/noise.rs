@@ -31,6 +31,10 @@ use padstream::sim::Simulation;
 /// share up to ~0.3 is the data's own scatter at EDF 20; a fit that invents a term carries
 /// far more (K = 1e-9 rad/s^{3/2} on Case 1 would carry 200× the white noise's variance at
 /// τ = 400 s). Seen: at most 0.26 (B on Case 2, seed 2, y), Q and N below 0.01, K exactly 0.
+/// A noise term: name, fitted and true coefficient, tolerance if present, and its basis
+/// `σ²(τ) = c² g(τ)`.
+type Term<'a> = (&'a str, f64, f64, f64, &'a dyn Fn(f64) -> f64);
+
 #[test]
 fn dissertation_cases_recover_their_noise() {
     const ABSENT_SHARE: f64 = 0.5;
@@ -80,7 +84,7 @@ fn dissertation_cases_recover_their_noise() {
                 };
                 let pinned = a.allan.iter().filter(|r| r.edf >= PINNED_EDF).count();
                 assert!(pinned >= 8, "{ctx}: only {pinned} pinned τ");
-                let terms: [(&str, f64, f64, f64, &dyn Fn(f64) -> f64); 4] = [
+                let terms: [Term; 4] = [
                     (
                         "Q",
                         f.angle_white_noise.value,

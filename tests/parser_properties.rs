@@ -354,9 +354,8 @@ proptest! {
             prop_assert_eq!(g.time.ns(), *start_ns);
             prop_assert_eq!(g.interval_ns, 100_000_000);
             prop_assert_eq!(g.status == padstream_messages::GyroStatus::Valid, *valid);
-            for i in 0..3 {
-                let want = v[i] * DEG * 0.1;
-                let got = g.angle_increment_rad[i];
+            for (got, field) in g.angle_increment_rad.iter().zip(v) {
+                let (got, want) = (*got, field * DEG * 0.1);
                 prop_assert!((got - want).abs() <= 1e-15 * want.abs(), "{} vs {}", got, want);
             }
         }
@@ -404,9 +403,9 @@ proptest! {
             for i in 0..4 {
                 prop_assert!((got[i] - q[i]).abs() < 1e-15, "{:?} vs {:?}", got, q);
             }
-            for i in 0..3 {
-                let want = sigma[i] * ARCSEC;
-                prop_assert!((m.sigma_rad[i] - want).abs() <= 1e-15 * want);
+            for (got, field) in m.sigma_rad.iter().zip(sigma) {
+                let want = field * ARCSEC;
+                prop_assert!((got - want).abs() <= 1e-15 * want);
             }
         }
     }
