@@ -1,6 +1,6 @@
 //! The bus pipeline as real processes: streamed == offline byte for byte at any speed, runs
 //! isolated from each other, and a killed node or Ctrl-C fails the run without leaving shared
-//! memory.
+//! memory or touching the previous run's product.
 
 mod common;
 
@@ -111,22 +111,42 @@ fn two_pipelines_at_once_do_not_see_each_other() {
     }
 }
 
+/// The files a completed run commits, and their bytes.
+fn committed(out: &Path) -> Vec<(&'static str, Vec<u8>)> {
+    ["product.csv", "product.aem", "gaps.json", "summary.json"]
+        .into_iter()
+        .map(|name| {
+            let bytes = std::fs::read(out.join(name))
+                .unwrap_or_else(|e| panic!("{}: {e}", out.join(name).display()));
+            (name, bytes)
+        })
+        .collect()
+}
+
+/// A rerun into the directory of a good run, its ekf SIGKILLed mid-stream: the run fails
+/// naming the node, leaves the good run's product, AEM, gaps and summary byte for byte as
+/// they were, keeps what it wrote as `*.partial` and says in `summary.json.partial` that it
+/// did not complete, how far it got and why; no shared memory of it is left. A completed run
+/// afterwards commits again and removes the stale failure summary.
 #[test]
-fn a_killed_node_fails_the_run_and_leaves_no_shared_memory() {
+fn a_killed_node_fails_the_run_and_leaves_the_previous_product_untouched() {
     let tmp = tempfile::tempdir().unwrap();
-    // 10× real time: the run would take ~10 minutes; the ekf is killed after a second.
+    let dir = tmp.path().join("run");
+    launched(&dir, "max");
+    let good = committed(&dir);
+    // 10× real time: the run would take ~10 minutes; the ekf is killed once rows exist.
     let launcher = Command::new(env!("CARGO_BIN_EXE_padstream"))
         .args(["launch", "launch/default.toml", "--speed", "10", "--out"])
-        .arg(tmp.path().join("killed"))
+        .arg(&dir)
         .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
+        .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let pid = launcher.id();
     // The kill lands mid-stream: product rows exist before it is sent.
-    let product = tmp.path().join("killed").join("product.csv");
-    let before = wait_for_rows(&product, 200);
+    let partial = dir.join("product.csv.partial");
+    let before = wait_for_rows(&partial, 200);
     let pattern = format!("padstream-ekf --launch launch/default.toml --prefix r{pid}x");
     let status = Command::new("pkill")
         .args(["-9", "-f", &pattern])
@@ -135,16 +155,44 @@ fn a_killed_node_fails_the_run_and_leaves_no_shared_memory() {
     assert!(status.success(), "no ekf process of the run was found");
     let out = launcher.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         !out.status.success(),
         "the launcher succeeded after a node was killed"
     );
     assert!(stderr.contains("node `ekf` failed"), "{stderr}");
-    // What was written stays; the run is partial.
-    let after = complete_rows(&product);
+    assert!(
+        stdout.contains("s of mission time before: node `ekf` failed"),
+        "{stdout}"
+    );
+    for (name, bytes) in &good {
+        assert!(
+            std::fs::read(dir.join(name)).unwrap() == *bytes,
+            "{name} of the good run was changed by the failed one"
+        );
+    }
+    // What was written stays, as a partial product.
+    let after = complete_rows(&partial);
     assert!(
         (before..FULL_ROWS).contains(&after),
         "{before} rows before the kill, {after} after"
+    );
+    let failure: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json.partial")).unwrap())
+            .unwrap();
+    assert_eq!(failure["complete"], false, "{failure}");
+    assert!(
+        failure["cause"]
+            .as_str()
+            .unwrap()
+            .contains("node `ekf` failed"),
+        "{failure}"
+    );
+    let reached = failure["mission_time_reached_s"].as_f64().unwrap();
+    assert!(reached > 0.0 && reached < 5800.0, "{failure}");
+    assert!(
+        failure["nodes"]["ekf"]["exit"].is_null(),
+        "killed: {failure}"
     );
     let prefix = format!("ps_r{pid}x");
     let left: Vec<_> = std::fs::read_dir("/dev/shm")
@@ -154,6 +202,13 @@ fn a_killed_node_fails_the_run_and_leaves_no_shared_memory() {
         .map(|e| e.file_name())
         .collect();
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
+    // A completed run commits over the good one and drops the failure's summary.
+    launched(&dir, "max");
+    assert!(!dir.join("summary.json.partial").exists());
+    assert!(!partial.exists());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["complete"], true);
 }
 
 /// Ctrl-C (SIGINT) to the launcher stops the run: it exits non-zero saying so, its nodes are
@@ -189,7 +244,7 @@ fn ctrl_c_stops_the_run_and_cleans_up() {
     }
     assert!(started, "the run's six nodes did not start");
     // The signal lands mid-stream: product rows exist before it is sent.
-    let product = tmp.path().join("interrupted").join("product.csv");
+    let product = tmp.path().join("interrupted").join("product.csv.partial");
     let before = wait_for_rows(&product, 200);
     let status = Command::new("kill")
         .args(["-INT", &pid.to_string()])
@@ -205,6 +260,20 @@ fn ctrl_c_stops_the_run_and_cleans_up() {
         (before..FULL_ROWS).contains(&after),
         "{before} rows before Ctrl-C, {after} after"
     );
+    let failure: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(tmp.path().join("interrupted").join("summary.json.partial"))
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(failure["complete"], false, "{failure}");
+    assert!(
+        failure["cause"]
+            .as_str()
+            .unwrap()
+            .starts_with("interrupted"),
+        "{failure}"
+    );
+    assert!(!tmp.path().join("interrupted").join("summary.json").exists());
     // The nodes are killed before the launcher exits; give the kernel a moment to reap them.
     let mut left = running();
     for _ in 0..50 {
@@ -223,4 +292,58 @@ fn ctrl_c_stops_the_run_and_cleans_up() {
         .map(|e| e.file_name())
         .collect();
     assert!(shm.is_empty(), "shared memory left behind: {shm:?}");
+}
+
+/// The launcher SIGKILLed mid-stream: its nodes follow it within 5 s (the parent-death
+/// signal), and the shared memory it had no chance to remove is removed by `padstream clean`.
+#[test]
+fn a_killed_launcher_takes_its_nodes_along_and_clean_removes_its_memory() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("orphaned");
+    let mut launcher = Command::new(env!("CARGO_BIN_EXE_padstream"))
+        .args(["launch", "launch/default.toml", "--speed", "10", "--out"])
+        .arg(&dir)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = launcher.id();
+    wait_for_rows(&dir.join("product.csv.partial"), 200);
+    launcher.kill().unwrap();
+    launcher.wait().unwrap();
+    let nodes = format!("prefix r{pid}x");
+    let running = || {
+        Command::new("pgrep")
+            .args(["-f", &nodes])
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).lines().count())
+            .unwrap_or(0)
+    };
+    let mut left = running();
+    for _ in 0..50 {
+        if left == 0 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        left = running();
+    }
+    assert_eq!(left, 0, "nodes of the killed launcher still run after 5 s");
+    let prefix = format!("ps_r{pid}x");
+    let shm = || {
+        std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+            .count()
+    };
+    // The test means something only if the dead run did leave memory behind.
+    assert!(shm() > 0, "the killed run left no shared memory to clean");
+    let text = ok(padstream(&["clean"]));
+    assert!(text.contains("whose launcher is gone"), "{text}");
+    assert_eq!(
+        shm(),
+        0,
+        "shared memory of the dead run left after `padstream clean`"
+    );
 }

@@ -127,20 +127,76 @@ impl RunPrefix {
     }
 }
 
+/// The directories iceoryx2 keeps a run's resources in: shared memory and its root path.
+fn resource_dirs() -> Vec<std::path::PathBuf> {
+    let root = iceoryx2::prelude::Config::global_config()
+        .global
+        .root_path()
+        .to_string();
+    vec![
+        std::path::PathBuf::from("/dev/shm"),
+        std::path::PathBuf::from(root),
+    ]
+}
+
+/// Whether the launcher with process id `pid` is alive: a process of that id whose command
+/// name is `padstream` (a reused id of another program does not keep a run alive).
+fn launcher_alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/comm"))
+        .is_ok_and(|comm| comm.trim_end() == "padstream")
+}
+
+/// The runs whose resources are left but whose launcher is gone (killed before it could
+/// remove them): the prefixes `r<pid>x<nanos>` that launchers make, with a dead `pid`.
+pub fn stale_runs() -> Vec<RunPrefix> {
+    let mut runs = std::collections::BTreeSet::new();
+    let mut stack = resource_dirs();
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                stack.push(path);
+                continue;
+            }
+            let name = e.file_name().to_string_lossy().into_owned();
+            // `ps_r<pid>x<nanos>_…`
+            let Some(run) = name.strip_prefix("ps_").and_then(|n| n.split('_').next()) else {
+                continue;
+            };
+            let Some((pid, nanos)) = run.strip_prefix('r').and_then(|r| r.split_once('x')) else {
+                continue;
+            };
+            if let (Ok(pid), true) = (
+                pid.parse::<u32>(),
+                nanos.bytes().all(|b| b.is_ascii_digit()),
+            ) && !launcher_alive(pid)
+            {
+                runs.insert(run.to_string());
+            }
+        }
+    }
+    runs.into_iter()
+        .filter_map(|r| RunPrefix::new(&r).ok())
+        .collect()
+}
+
+/// Removes the resources of every [`stale_runs`] run. Returns the runs and the files removed.
+pub fn remove_stale_runs() -> (usize, usize) {
+    let runs = stale_runs();
+    let files = runs.iter().map(remove_run_resources).sum();
+    (runs.len(), files)
+}
+
 /// Removes every shared-memory object and iceoryx2 file of run `prefix` (after all its nodes
 /// have ended, or died): what the launcher does at the end of a run. Returns how many were
 /// removed.
 pub fn remove_run_resources(prefix: &RunPrefix) -> usize {
     let start = prefix.resource_prefix();
     let mut removed = 0;
-    let root = iceoryx2::prelude::Config::global_config()
-        .global
-        .root_path()
-        .to_string();
-    let mut stack = vec![
-        std::path::PathBuf::from("/dev/shm"),
-        std::path::PathBuf::from(root),
-    ];
+    let mut stack = resource_dirs();
     while let Some(dir) = stack.pop() {
         let Ok(entries) = std::fs::read_dir(&dir) else {
             continue;

@@ -12,6 +12,8 @@
 //! - [`splice_engine`]: the batch node's bounded buffers and splices on request.
 //! - [`product_assembly`]: the product node's row release, with splices put in.
 //! - [`product_files`]: the product CSV and AEM writer the product node and the offline run share.
+//! - [`run_outputs`]: files written as `*.partial` and renamed into place when the run
+//!   completed; a failed run's `summary.json.partial`.
 //! - [`one_process`]: all of the above composed in stream order, with the run summary.
 //! - [`latency`]: gyro → product latency from the nodes' wall-clock logs.
 
@@ -22,4 +24,5 @@ pub mod message_conversions;
 pub mod one_process;
 pub mod product_assembly;
 pub mod product_files;
+pub mod run_outputs;
 pub mod splice_engine;

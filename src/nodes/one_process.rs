@@ -294,7 +294,8 @@ fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
 /// The file the product node writes its gap summaries to, beside the product.
 pub const GAPS_FILE: &str = "gaps.json";
 
-/// Writes `summary.json` to `out`: the run, its inputs, the product rows by source, the nodes'
+/// Commits a completed run in `out` ([`crate::nodes::run_outputs::commit`]): its `*.partial`
+/// product files renamed into place, then `summary.json` (`"complete": true`): the run, its inputs, the product rows by source, the nodes'
 /// counters (`nodes`, by node name), every gap (`gaps`: cause, start, end, method,
 /// consistency, rows, latencies, and with truth the gap-only metrics of the EKF and of the
 /// product) and, when the source has truth, the metrics over the whole run and over the
@@ -332,6 +333,7 @@ pub fn write_summary(
         .collect();
     let count = |f: fn(&RowSource) -> bool| rows.iter().filter(|r| f(&r.source)).count();
     let summary = json!({
+        "complete": true,
         "launch": launch.name,
         "launch_file": launch.file.display().to_string(),
         "filter": format!("ekf{}", launch.states),
@@ -351,13 +353,11 @@ pub fn write_summary(
         "nodes": counts.nodes,
         "metrics": {"whole": metrics_json(&whole), "starless": metrics_json(&starless)},
     });
-    let path = out.join(SUMMARY_FILE);
-    let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
-    std::fs::write(&path, text + "\n").map_err(|source| RunError::Summary {
-        path: path.clone(),
-        source,
-    })?;
-    Ok(path)
+    crate::nodes::run_outputs::commit(out, &summary).map_err(|e| match e {
+        crate::nodes::run_outputs::OutputError::Io { path, source } => {
+            RunError::Summary { path, source }
+        }
+    })
 }
 
 /// What a run counted: per node (`received`, `rejected`, `dropped`, `published`), and per

@@ -1,6 +1,7 @@
 //! A run's product files, written as the rows are released: `product.csv` (padstream-attitude/1)
 //! and `product.aem` (CCSDS AEM v2, KVN). The product node and the offline run write through
-//! this one writer, so the two runs' files are the same.
+//! this one writer, so the two runs' files are the same. They are written as `*.partial` and
+//! renamed into place only when the run completed ([`crate::nodes::run_outputs`]).
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -10,6 +11,7 @@ use crate::formats::aem::{AemHeader, AemWriter, creation_date};
 use crate::formats::csv::{CsvWriter, FileMeta};
 use crate::formats::telemetry_dir::WriteError;
 use crate::launch::Launch;
+use crate::nodes::run_outputs::partial;
 use crate::offline::ProductRow;
 use crate::time::calendar::{TimeSystem, parse_iso};
 
@@ -45,12 +47,12 @@ fn io_at(path: &Path) -> impl Fn(std::io::Error) -> WriteError + '_ {
 }
 
 impl ProductFiles {
-    /// Creates `product.csv` and `product.aem` in `out` (created if missing); `epoch` is the
-    /// source's TAI epoch label.
+    /// Creates `product.csv.partial` and `product.aem.partial` in `out` (created if missing);
+    /// `epoch` is the source's TAI epoch label.
     pub fn create(out: &Path, launch: &Launch, epoch: &str) -> Result<ProductFiles, WriteError> {
         std::fs::create_dir_all(out).map_err(io_at(out))?;
-        let csv_path = out.join(PRODUCT_FILE);
-        let aem_path = out.join(AEM_FILE);
+        let csv_path = partial(out, PRODUCT_FILE);
+        let aem_path = partial(out, AEM_FILE);
         let meta = product_meta(launch, epoch);
         let csv =
             CsvWriter::new::<ProductRow>(create(&csv_path)?, &meta).map_err(io_at(&csv_path))?;
@@ -87,7 +89,7 @@ impl ProductFiles {
         Ok(())
     }
 
-    /// Closes both files; returns the rows written.
+    /// Closes both files (still `*.partial`: the run commits them); returns the rows written.
     pub fn finish(self) -> Result<usize, WriteError> {
         let rows = self.csv.rows() as usize;
         self.csv.finish().map_err(io_at(&self.csv_path))?;

@@ -50,6 +50,7 @@ impl NodeArgs {
     /// `name`.
     pub fn start(&self, name: &str) -> Result<(padstream::launch::Launch, crate::Bus), String> {
         crate::init_logging();
+        die_with_launcher()?;
         let launch = self.load_launch()?;
         let prefix =
             padstream_messages::topics::RunPrefix::new(&self.prefix).map_err(|e| e.to_string())?;
@@ -67,6 +68,28 @@ impl NodeArgs {
         self.wall_start
             .map(|ns| std::time::SystemTime::UNIX_EPOCH + Duration::from_nanos(ns))
     }
+}
+
+/// The environment variable in which the launcher gives its nodes its process id.
+pub const LAUNCHER_PID_ENV: &str = "PADSTREAM_LAUNCHER_PID";
+
+/// A node ends with its launcher: the kernel sends it SIGTERM when the launcher dies, and a
+/// node whose launcher died before that was armed finds its parent changed and stops. Without
+/// this an orphaned pipeline ran on for minutes and then panicked on a broken pipe. A node
+/// started by hand (no [`LAUNCHER_PID_ENV`]) has no launcher to follow.
+fn die_with_launcher() -> Result<(), String> {
+    let Ok(expected) = std::env::var(LAUNCHER_PID_ENV) else {
+        return Ok(());
+    };
+    nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM)
+        .map_err(|e| format!("arming the parent-death signal: {e}"))?;
+    let parent = std::os::unix::process::parent_id();
+    if expected.trim() != parent.to_string() {
+        return Err(format!(
+            "the launcher (pid {expected}) is gone (parent is now {parent}): not starting"
+        ));
+    }
+    Ok(())
 }
 
 /// The replay speed: `--speed` if given, else the launch file's.

@@ -216,7 +216,7 @@ fn main() -> anyhow::Result<()> {
             g.latency_wall_s = latency.get(&g.id).copied();
             tracing::info!(gap = g.id, cause = %g.cause, spliced = g.spliced_rows, degraded = g.degraded_rows, latency_wall_s = ?g.latency_wall_s, "gap in the product");
         }
-        let path = out.join(GAPS_FILE);
+        let path = padstream::nodes::run_outputs::partial(&out, GAPS_FILE);
         std::fs::write(&path, serde_json::to_string_pretty(&gaps)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
     }

@@ -1,8 +1,10 @@
 //! `padstream launch`: runs a launch file's pipeline as separate processes on the bus.
 //!
-//! The launcher makes a unique bus prefix for the run, starts the consumers before the
-//! producers (product, ekf, then the replays, which wait for their subscribers to be
-//! connected), forwards Ctrl-C, waits for every node, prints their counters, removes the run's
+//! The launcher makes a unique bus prefix for the run (first removing what runs with a dead
+//! launcher left), starts the consumers before the producers (product, ekf, then the replays,
+//! which wait for their subscribers to be connected), stops the nodes on Ctrl-C or SIGTERM
+//! (and they stop by themselves if it dies), waits for every node, prints their counters,
+//! commits the run's product and summary or records why it did not complete, removes the run's
 //! shared-memory resources, and fails if a node failed or anything was dropped or rejected.
 
 use std::path::{Path, PathBuf};
@@ -13,8 +15,11 @@ use padstream::formats::csv::read_csv;
 use padstream::launch::{Launch, NodeKind};
 use padstream::nodes::one_process::{load_source_reported, write_summary};
 use padstream::nodes::product_files::PRODUCT_FILE;
+use padstream::nodes::run_outputs::{partial, record_failure};
 use padstream::offline::ProductRow;
-use padstream_messages::topics::{RunPrefix, remove_run_resources, run_shm_objects};
+use padstream_messages::topics::{
+    RunPrefix, remove_run_resources, remove_stale_runs, run_shm_objects,
+};
 use tokio::io::AsyncBufReadExt;
 use tokio::process::Command;
 
@@ -123,6 +128,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.subsec_nanos());
     let prefix = RunPrefix::new(&format!("r{}x{nanos}", std::process::id()))?;
+    // Runs whose launcher was killed left their shared memory behind: remove it now.
+    let (stale, files) = remove_stale_runs();
+    if stale > 0 {
+        tracing::info!(
+            runs = stale,
+            files,
+            "removed the resources of runs whose launcher is gone"
+        );
+    }
     let mut nodes = launch.nodes.clone();
     if nodes.is_empty() {
         bail!("{}: the launch file has no [[node]]", args.launch.display());
@@ -165,6 +179,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .arg(consumers(node.kind, &nodes).to_string())
                 .args(&node.args)
                 .args(args.input.to_args())
+                .env("PADSTREAM_LAUNCHER_PID", std::process::id().to_string())
                 .stdout(Stdio::piped())
                 .kill_on_drop(true);
             if let Some(s) = &args.speed {
@@ -209,10 +224,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             });
             running.push((name, child, reader, None::<Option<i32>>));
         }
+        let mut terminate =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+                .context("listening for SIGTERM")?;
         // Supervise: when a node fails, stop the others (they would wait for it forever).
         let mut failing: Option<String> = None;
         loop {
             tokio::select! {
+                _ = terminate.recv() => {
+                    for (_, child, _, _) in running.iter_mut() {
+                        let _ = child.start_kill();
+                    }
+                    for (_, child, _, _) in running.iter_mut() {
+                        let _ = child.wait().await;
+                    }
+                    bail!("terminated (SIGTERM): the run's nodes were stopped");
+                }
                 _ = tokio::signal::ctrl_c() => {
                     for (_, child, _, _) in running.iter_mut() {
                         let _ = child.start_kill();
@@ -266,7 +293,34 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     });
     bar.finish_and_clear();
     let removed = remove_run_resources(&prefix);
-    let (outcomes, first_failure) = outcomes?;
+    // How far the product got, for the status line and a failed run's summary.
+    let reached_s = done_ns.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9;
+    let span_s = mission.map(|(t0, t1)| (t1 - t0) as f64 * 1e-9);
+    let stopped = |cause: &str, nodes: serde_json::Value| -> anyhow::Result<()> {
+        let details = serde_json::json!({
+            "launch": launch.name,
+            "launch_file": launch.file.display().to_string(),
+            "mission_time_reached_s": reached_s,
+            "mission_span_s": span_s,
+            "nodes": nodes,
+        });
+        let path = record_failure(&out_dir, cause, details)?;
+        match span_s {
+            Some(span) => {
+                println!("processed {reached_s:.0} of {span:.0} s of mission time before: {cause}")
+            }
+            None => println!("processed {reached_s:.0} s of mission time before: {cause}"),
+        }
+        tracing::warn!(summary = %path.display(), "the run did not complete; the previous product, if any, is untouched");
+        Ok(())
+    };
+    let (outcomes, first_failure) = match outcomes {
+        Ok(o) => o,
+        Err(e) => {
+            stopped(&e.to_string(), serde_json::Value::Null)?;
+            return Err(e);
+        }
+    };
     println!(
         "{:<14} {:>5} {:>10} {:>9} {:>8} {:>10}",
         "node", "exit", "received", "rejected", "dropped", "published"
@@ -298,7 +352,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     // A paced run's clock starts at the replays' common start, after the start delay.
     let wall = clock_start.elapsed().as_secs_f64().max(1e-9);
-    if let Some((t0, t1)) = mission {
+    let complete = first_failure.is_none() && failed.is_empty();
+    if let (Some((t0, t1)), true) = (mission, complete) {
         let span = (t1 - t0) as f64 * 1e-9;
         println!(
             "{span:.0} s of mission time in {wall:.2} s{}: {:.1}× real time",
@@ -306,14 +361,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             span / wall
         );
     }
-    if first_failure.is_none() && failed.is_empty() {
+    if complete {
         // The run summary: every node's counters and, with truth, the metrics.
         let out = out_dir.clone();
         let nodes: serde_json::Map<String, serde_json::Value> = outcomes
             .iter()
             .map(|o| (o.name.clone(), o.counters.clone().unwrap_or_default()))
             .collect();
-        let rows = read_csv::<ProductRow>(&out.join(PRODUCT_FILE))?.records;
+        let rows = read_csv::<ProductRow>(&partial(&out, PRODUCT_FILE))?.records;
         // The replays logged their files' rejections; here they are only summed up.
         let mut quiet = launch.clone();
         quiet.input.owned = padstream::formats::validation::FilesOwned::Nothing;
@@ -323,7 +378,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         // The EKF's own rows for the gap-only comparison: the ekf node computes exactly these.
         let (ekf, _) = padstream::nodes::one_process::run_filter(&launch, &data)?;
-        let gaps_path = out.join(padstream::nodes::one_process::GAPS_FILE);
+        let gaps_path = partial(&out, padstream::nodes::one_process::GAPS_FILE);
         let gaps: Vec<padstream::nodes::product_assembly::GapSummary> = if launch.splices() {
             let text = std::fs::read_to_string(&gaps_path)
                 .with_context(|| format!("reading {}", gaps_path.display()))?;
@@ -342,11 +397,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             report_latency(&latency_dir, &out, &nodes_of(&launch))?;
         }
     }
-    if let Some(first) = first_failure {
-        bail!("{first}; the other nodes were stopped");
-    }
-    if !failed.is_empty() {
-        bail!("node(s) failed: {}", failed.join(", "));
+    if !complete {
+        let nodes: serde_json::Map<String, serde_json::Value> = outcomes
+            .iter()
+            .map(|o| {
+                let v = serde_json::json!({"exit": o.code, "counters": o.counters});
+                (o.name.clone(), v)
+            })
+            .collect();
+        let cause = match &first_failure {
+            Some(first) => format!("{first}; the other nodes were stopped"),
+            None => format!("node(s) failed: {}", failed.join(", ")),
+        };
+        stopped(&cause, nodes.into())?;
+        bail!("{cause}");
     }
     if lost > 0 {
         bail!("{lost} message(s) were dropped or rejected");

@@ -1,5 +1,6 @@
 //! `padstream`: the command-line front end of the library.
 
+mod clean;
 mod estimate;
 mod launch;
 mod noise;
@@ -34,6 +35,8 @@ enum Command {
     Launch(launch::Args),
     /// Run a launch file's pipeline (`--offline`: in this process).
     Run(run::Args),
+    /// Remove the shared memory of runs whose launcher is gone.
+    Clean(clean::Args),
     /// Replay a recording's sensor streams through its run's pipeline (or another's).
     Replay(replay::Args),
     /// Gyro noise analysis: Allan deviation, PSD, coefficients, plots, filter config.
@@ -61,6 +64,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args),
         Command::Launch(args) => launch::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::Clean(args) => clean::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
