@@ -39,6 +39,40 @@ fn wait_for_rows(path: &Path, n: usize) -> usize {
     panic!("{}: fewer than {n} rows after 60 s", path.display());
 }
 
+/// How many node processes of the launcher `pid`'s run are running.
+fn nodes_running(pid: u32) -> usize {
+    Command::new("pgrep")
+        .args(["-f", &format!("prefix r{pid}x")])
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).lines().count())
+        .unwrap_or(0)
+}
+
+/// Waits up to 5 s for the nodes of the launcher `pid`'s run to be gone; returns how many are
+/// left.
+fn nodes_left_after_5_s(pid: u32) -> usize {
+    let mut left = nodes_running(pid);
+    for _ in 0..50 {
+        if left == 0 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        left = nodes_running(pid);
+    }
+    left
+}
+
+/// The shared-memory objects of the launcher `pid`'s run.
+fn shm_of(pid: u32) -> Vec<std::ffi::OsString> {
+    let prefix = format!("ps_r{pid}x");
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .map(|e| e.file_name())
+        .collect()
+}
+
 /// Rows of the default launch's complete product (5800 s at 10 Hz).
 const FULL_ROWS: usize = 58_000;
 
@@ -194,13 +228,7 @@ fn a_killed_node_fails_the_run_and_leaves_the_previous_product_untouched() {
         failure["nodes"]["ekf"]["exit"].is_null(),
         "killed: {failure}"
     );
-    let prefix = format!("ps_r{pid}x");
-    let left: Vec<_> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
-        .map(|e| e.file_name())
-        .collect();
+    let left = shm_of(pid);
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
     // A completed run commits over the good one and drops the failure's summary.
     launched(&dir, "max");
@@ -226,18 +254,10 @@ fn ctrl_c_stops_the_run_and_cleans_up() {
         .spawn()
         .unwrap();
     let pid = launcher.id();
-    let nodes = format!("prefix r{pid}x");
-    let running = || {
-        Command::new("pgrep")
-            .args(["-f", &nodes])
-            .output()
-            .map(|o| String::from_utf8_lossy(&o.stdout).lines().count())
-            .unwrap_or(0)
-    };
     let mut started = false;
     for _ in 0..100 {
         std::thread::sleep(Duration::from_millis(100));
-        if running() == 6 {
+        if nodes_running(pid) == 6 {
             started = true;
             break;
         }
@@ -275,22 +295,12 @@ fn ctrl_c_stops_the_run_and_cleans_up() {
     );
     assert!(!tmp.path().join("interrupted").join("summary.json").exists());
     // The nodes are killed before the launcher exits; give the kernel a moment to reap them.
-    let mut left = running();
-    for _ in 0..50 {
-        if left == 0 {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-        left = running();
-    }
-    assert_eq!(left, 0, "nodes of the run are still running");
-    let prefix = format!("ps_r{pid}x");
-    let shm: Vec<_> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
-        .map(|e| e.file_name())
-        .collect();
+    assert_eq!(
+        nodes_left_after_5_s(pid),
+        0,
+        "nodes of the run are still running"
+    );
+    let shm = shm_of(pid);
     assert!(shm.is_empty(), "shared memory left behind: {shm:?}");
 }
 
@@ -312,38 +322,18 @@ fn a_killed_launcher_takes_its_nodes_along_and_clean_removes_its_memory() {
     wait_for_rows(&dir.join("product.csv.partial"), 200);
     launcher.kill().unwrap();
     launcher.wait().unwrap();
-    let nodes = format!("prefix r{pid}x");
-    let running = || {
-        Command::new("pgrep")
-            .args(["-f", &nodes])
-            .output()
-            .map(|o| String::from_utf8_lossy(&o.stdout).lines().count())
-            .unwrap_or(0)
-    };
-    let mut left = running();
-    for _ in 0..50 {
-        if left == 0 {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-        left = running();
-    }
-    assert_eq!(left, 0, "nodes of the killed launcher still run after 5 s");
-    let prefix = format!("ps_r{pid}x");
-    let shm = || {
-        std::fs::read_dir("/dev/shm")
-            .unwrap()
-            .flatten()
-            .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
-            .count()
-    };
+    assert_eq!(
+        nodes_left_after_5_s(pid),
+        0,
+        "nodes of the killed launcher still run after 5 s"
+    );
     // The test means something only if the dead run did leave memory behind.
-    assert!(shm() > 0, "the killed run left no shared memory to clean");
+    assert!(
+        !shm_of(pid).is_empty(),
+        "the killed run left no shared memory to clean"
+    );
     let text = ok(padstream(&["clean"]));
     assert!(text.contains("whose launcher is gone"), "{text}");
-    assert_eq!(
-        shm(),
-        0,
-        "shared memory of the dead run left after `padstream clean`"
-    );
+    let left = shm_of(pid);
+    assert!(left.is_empty(), "left after `padstream clean`: {left:?}");
 }

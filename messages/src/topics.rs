@@ -127,16 +127,32 @@ impl RunPrefix {
     }
 }
 
-/// The directories iceoryx2 keeps a run's resources in: shared memory and its root path.
-fn resource_dirs() -> Vec<std::path::PathBuf> {
+/// Every file iceoryx2 may keep a run's resources in: those in shared memory and below its
+/// root path, as (path, file name).
+fn resource_files() -> Vec<(std::path::PathBuf, String)> {
     let root = iceoryx2::prelude::Config::global_config()
         .global
         .root_path()
         .to_string();
-    vec![
+    let mut stack = vec![
         std::path::PathBuf::from("/dev/shm"),
         std::path::PathBuf::from(root),
-    ]
+    ];
+    let mut files = Vec::new();
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                files.push((path, e.file_name().to_string_lossy().into_owned()));
+            }
+        }
+    }
+    files
 }
 
 /// Whether the launcher with process id `pid` is alive: a process of that id whose command
@@ -146,41 +162,25 @@ fn launcher_alive(pid: u32) -> bool {
         .is_ok_and(|comm| comm.trim_end() == "padstream")
 }
 
+/// The run prefix `r<pid>x<nanos>` a launcher made, from a resource's file name
+/// `ps_r<pid>x<nanos>_…`, with the launcher's pid.
+fn launcher_run(name: &str) -> Option<(&str, u32)> {
+    let run = name.strip_prefix("ps_")?.split('_').next()?;
+    let (pid, nanos) = run.strip_prefix('r')?.split_once('x')?;
+    let digits = !nanos.is_empty() && nanos.bytes().all(|b| b.is_ascii_digit());
+    Some((run, pid.parse().ok().filter(|_| digits)?))
+}
+
 /// The runs whose resources are left but whose launcher is gone (killed before it could
-/// remove them): the prefixes `r<pid>x<nanos>` that launchers make, with a dead `pid`.
+/// remove them).
 pub fn stale_runs() -> Vec<RunPrefix> {
-    let mut runs = std::collections::BTreeSet::new();
-    let mut stack = resource_dirs();
-    while let Some(dir) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for e in entries.flatten() {
-            let path = e.path();
-            if path.is_dir() {
-                stack.push(path);
-                continue;
-            }
-            let name = e.file_name().to_string_lossy().into_owned();
-            // `ps_r<pid>x<nanos>_…`
-            let Some(run) = name.strip_prefix("ps_").and_then(|n| n.split('_').next()) else {
-                continue;
-            };
-            let Some((pid, nanos)) = run.strip_prefix('r').and_then(|r| r.split_once('x')) else {
-                continue;
-            };
-            if let (Ok(pid), true) = (
-                pid.parse::<u32>(),
-                nanos.bytes().all(|b| b.is_ascii_digit()),
-            ) && !launcher_alive(pid)
-            {
-                runs.insert(run.to_string());
-            }
-        }
-    }
-    runs.into_iter()
-        .filter_map(|r| RunPrefix::new(&r).ok())
-        .collect()
+    let runs: std::collections::BTreeSet<String> = resource_files()
+        .iter()
+        .filter_map(|(_, name)| launcher_run(name))
+        .filter(|(_, pid)| !launcher_alive(*pid))
+        .map(|(run, _)| run.to_string())
+        .collect();
+    runs.iter().filter_map(|r| RunPrefix::new(r).ok()).collect()
 }
 
 /// Removes the resources of every [`stale_runs`] run. Returns the runs and the files removed.
@@ -195,24 +195,10 @@ pub fn remove_stale_runs() -> (usize, usize) {
 /// removed.
 pub fn remove_run_resources(prefix: &RunPrefix) -> usize {
     let start = prefix.resource_prefix();
-    let mut removed = 0;
-    let mut stack = resource_dirs();
-    while let Some(dir) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for e in entries.flatten() {
-            let path = e.path();
-            if path.is_dir() {
-                stack.push(path);
-            } else if e.file_name().to_string_lossy().starts_with(&start)
-                && std::fs::remove_file(&path).is_ok()
-            {
-                removed += 1;
-            }
-        }
-    }
-    removed
+    resource_files()
+        .iter()
+        .filter(|(path, name)| name.starts_with(&start) && std::fs::remove_file(path).is_ok())
+        .count()
 }
 
 /// Shared-memory objects of run `prefix` still present in `/dev/shm`.
@@ -271,6 +257,26 @@ pub mod qos {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn launcher_runs_are_read_from_resource_names() {
+        assert_eq!(
+            launcher_run("ps_r123x456_0354a2_1109.data"),
+            Some(("r123x456", 123))
+        );
+        for name in [
+            "ps_t1_x",
+            "ps_r12x_a",
+            "ps_rabcx1_a",
+            "r1x2_a",
+            "ps_r1x2y_a",
+            "iox2_x",
+        ] {
+            assert_eq!(launcher_run(name), None, "{name}");
+        }
+        // The launcher of this test is this process, not `padstream`: not alive as one.
+        assert!(!launcher_alive(std::process::id()));
+    }
 
     #[test]
     fn prefixes_and_names() {

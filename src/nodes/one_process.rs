@@ -34,9 +34,6 @@ use crate::time::calendar::epoch_label;
 use crate::units::ARCSEC;
 use padstream_messages::wire::gap_kind;
 
-/// The run summary, in its output directory.
-pub const SUMMARY_FILE: &str = "summary.json";
-
 /// Why a run failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
@@ -291,9 +288,6 @@ fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
     }
 }
 
-/// The file the product node writes its gap summaries to, beside the product.
-pub const GAPS_FILE: &str = "gaps.json";
-
 /// Commits a completed run in `out` ([`crate::nodes::run_outputs::commit`]): its `*.partial`
 /// product files renamed into place, then `summary.json` (`"complete": true`): the run, its inputs, the product rows by source, the nodes'
 /// counters (`nodes`, by node name), every gap (`gaps`: cause, start, end, method,
@@ -465,7 +459,7 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
             gaps: Vec::new(),
         }
     };
-    let product = out.join(crate::nodes::product_files::PRODUCT_FILE);
+    let product = out.join(crate::nodes::run_outputs::PRODUCT_FILE);
     let mut files = crate::nodes::product_files::ProductFiles::create(&out, launch, &epoch)?;
     files.push(&rows)?;
     let written = files.finish()?;

@@ -11,15 +11,9 @@ use crate::formats::aem::{AemHeader, AemWriter, creation_date};
 use crate::formats::csv::{CsvWriter, FileMeta};
 use crate::formats::telemetry_dir::WriteError;
 use crate::launch::Launch;
-use crate::nodes::run_outputs::partial;
+use crate::nodes::run_outputs::{AEM_FILE, PRODUCT_FILE, partial};
 use crate::offline::ProductRow;
 use crate::time::calendar::{TimeSystem, parse_iso};
-
-/// The product file of a run, in its output directory.
-pub const PRODUCT_FILE: &str = "product.csv";
-
-/// The AEM product of a run, in its output directory.
-pub const AEM_FILE: &str = "product.aem";
 
 /// The open product files of a run.
 #[derive(Debug)]

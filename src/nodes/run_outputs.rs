@@ -15,8 +15,14 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::nodes::one_process::{GAPS_FILE, SUMMARY_FILE};
-use crate::nodes::product_files::{AEM_FILE, PRODUCT_FILE};
+/// The product file of a run, in its output directory.
+pub const PRODUCT_FILE: &str = "product.csv";
+/// The AEM product of a run, in its output directory.
+pub const AEM_FILE: &str = "product.aem";
+/// The product node's gap summaries, beside the product.
+pub const GAPS_FILE: &str = "gaps.json";
+/// The run summary, in its output directory: written last, the commit record.
+pub const SUMMARY_FILE: &str = "summary.json";
 
 /// The suffix of a file being written by a run that has not completed.
 pub const PARTIAL_SUFFIX: &str = ".partial";

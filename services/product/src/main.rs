@@ -10,9 +10,10 @@ use std::collections::HashMap;
 
 use anyhow::Context;
 use padstream::nodes::message_conversions::estimate_from_wire;
-use padstream::nodes::one_process::{GAPS_FILE, source_epoch};
+use padstream::nodes::one_process::source_epoch;
 use padstream::nodes::product_assembly::{ProductAssembler, SegmentBuilder};
 use padstream::nodes::product_files::ProductFiles;
+use padstream::nodes::run_outputs::GAPS_FILE;
 use padstream::offline::ProductRow;
 use padstream::time::MissionTime;
 use padstream_bus::args::NodeArgs;

@@ -14,8 +14,7 @@ use anyhow::{Context, bail};
 use padstream::formats::csv::read_csv;
 use padstream::launch::{Launch, NodeKind};
 use padstream::nodes::one_process::{load_source_reported, write_summary};
-use padstream::nodes::product_files::PRODUCT_FILE;
-use padstream::nodes::run_outputs::{partial, record_failure};
+use padstream::nodes::run_outputs::{GAPS_FILE, PRODUCT_FILE, partial, record_failure};
 use padstream::offline::ProductRow;
 use padstream_messages::topics::{
     RunPrefix, remove_run_resources, remove_stale_runs, run_shm_objects,
@@ -378,7 +377,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         // The EKF's own rows for the gap-only comparison: the ekf node computes exactly these.
         let (ekf, _) = padstream::nodes::one_process::run_filter(&launch, &data)?;
-        let gaps_path = partial(&out, padstream::nodes::one_process::GAPS_FILE);
+        let gaps_path = partial(&out, GAPS_FILE);
         let gaps: Vec<padstream::nodes::product_assembly::GapSummary> = if launch.splices() {
             let text = std::fs::read_to_string(&gaps_path)
                 .with_context(|| format!("reading {}", gaps_path.display()))?;
