@@ -205,7 +205,14 @@ fn a_killed_node_fails_the_run_and_leaves_the_previous_product_untouched() {
             "{name} of the good run was changed by the failed one"
         );
     }
-    // What was written stays, as a partial product.
+    // What was written stays, as a partial product, flushed whole by the product node in
+    // its grace period: no row is cut.
+    let bytes = std::fs::read(&partial).unwrap();
+    assert_eq!(
+        bytes.last(),
+        Some(&b'\n'),
+        "the partial product ends in a cut row"
+    );
     let after = complete_rows(&partial);
     assert!(
         (before..FULL_ROWS).contains(&after),
@@ -275,6 +282,12 @@ fn ctrl_c_stops_the_run_and_cleans_up() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "the launcher succeeded after Ctrl-C");
     assert!(stderr.contains("interrupted"), "{stderr}");
+    let bytes = std::fs::read(&product).unwrap();
+    assert_eq!(
+        bytes.last(),
+        Some(&b'\n'),
+        "the partial product ends in a cut row"
+    );
     let after = complete_rows(&product);
     assert!(
         (before..FULL_ROWS).contains(&after),

@@ -92,6 +92,19 @@ fn die_with_launcher() -> Result<(), String> {
     Ok(())
 }
 
+/// A flag raised by SIGTERM or SIGINT, for a node that must drain before it stops (the
+/// product node flushes what it has written): the signals then no longer end the process at
+/// once, and the node polls the flag. The launcher gives such a node a grace period, then
+/// SIGKILL.
+pub fn stop_requested() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>, String> {
+    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(signal, flag.clone())
+            .map_err(|e| format!("handling signal {signal}: {e}"))?;
+    }
+    Ok(flag)
+}
+
 /// The replay speed: `--speed` if given, else the launch file's.
 pub fn speed(
     arg: Option<&str>,

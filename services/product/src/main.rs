@@ -39,6 +39,7 @@ struct SplicePorts {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let (launch, bus) = cli.node.start("product").map_err(anyhow::Error::msg)?;
+    let stop = padstream_bus::args::stop_requested().map_err(anyhow::Error::msg)?;
     let timeout = cli.node.timeout();
     let rx = bus.receiver::<wire::AttitudeEstimate>(Topic::AttitudeEkf, qos::ATTITUDE_BUFFER)?;
     let end =
@@ -98,6 +99,12 @@ fn main() -> anyhow::Result<()> {
         ]);
     }
     loop {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            // Stopped from outside (the launcher's grace period): what was released is
+            // written out whole, and stays `*.partial`.
+            let rows = files.finish()?;
+            anyhow::bail!("stopped by a signal: {rows} rows flushed, the product is partial");
+        }
         let mut busy = false;
         rx.clear_wakeups();
         end.clear_wakeups();

@@ -41,6 +41,10 @@ pub struct Args {
     /// nodes to load their data and connect).
     #[arg(long, default_value_t = 5.0)]
     start_delay: f64,
+    /// Seconds the nodes get to drain and flush when the run is stopped (Ctrl-C, SIGTERM, a
+    /// failed node) before they are killed.
+    #[arg(long, default_value_t = 5.0)]
+    grace: f64,
     #[command(flatten)]
     input: padstream::launch::InputArgs,
 }
@@ -54,6 +58,7 @@ impl Args {
             out: None,
             latency: false,
             start_delay: 5.0,
+            grace: 5.0,
             input: padstream::launch::InputArgs::default(),
         }
     }
@@ -164,6 +169,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         started
     };
     let mission = mission_span(&launch);
+    let grace = std::time::Duration::from_secs_f64(args.grace.clamp(0.0, 600.0));
     let bar = progress_bar(mission);
     let done_ns = std::sync::Arc::new(std::sync::atomic::AtomicI64::new(0));
     let outcomes = runtime.block_on(async {
@@ -231,22 +237,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         loop {
             tokio::select! {
                 _ = terminate.recv() => {
-                    for (_, child, _, _) in running.iter_mut() {
-                        let _ = child.start_kill();
-                    }
-                    for (_, child, _, _) in running.iter_mut() {
-                        let _ = child.wait().await;
-                    }
+                    stop_nodes(&mut running, grace).await;
                     bail!("terminated (SIGTERM): the run's nodes were stopped");
                 }
                 _ = tokio::signal::ctrl_c() => {
-                    for (_, child, _, _) in running.iter_mut() {
-                        let _ = child.start_kill();
-                    }
-                    // Reaped before the run's shared memory is removed, so none is re-created.
-                    for (_, child, _, _) in running.iter_mut() {
-                        let _ = child.wait().await;
-                    }
+                    stop_nodes(&mut running, grace).await;
                     bail!("interrupted: the run's nodes were stopped");
                 }
                 _ = tokio::time::sleep(std::time::Duration::from_millis(20)) => {}
@@ -269,9 +264,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 }
             }
             if failing.is_some() {
+                stop_nodes(&mut running, grace).await;
                 for (_, child, _, exit) in running.iter_mut() {
                     if exit.is_none() {
-                        let _ = child.start_kill();
+                        *exit = Some(child.wait().await.ok().and_then(|s| s.code()));
                     }
                 }
             }
@@ -415,6 +411,45 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("{lost} message(s) were dropped or rejected");
     }
     Ok(())
+}
+
+/// A node being supervised: its name, process, stdout reader, and exit code once it ended
+/// (`Some(None)`: ended by a signal).
+type Running = (
+    String,
+    tokio::process::Child,
+    tokio::task::JoinHandle<Option<serde_json::Value>>,
+    Option<Option<i32>>,
+);
+
+/// Stops the nodes still running: SIGTERM, up to `grace` for them to drain and flush (the
+/// product node writes out what it has), then SIGKILL. All are reaped before it returns, so
+/// none re-creates the run's shared memory after it is removed.
+async fn stop_nodes(running: &mut [Running], grace: std::time::Duration) {
+    for (_, child, _, exit) in running.iter() {
+        if exit.is_none()
+            && let Some(pid) = child.id().and_then(|p| i32::try_from(p).ok())
+        {
+            let _ = nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(pid),
+                nix::sys::signal::Signal::SIGTERM,
+            );
+        }
+    }
+    let deadline = tokio::time::Instant::now() + grace;
+    for (name, child, _, exit) in running.iter_mut() {
+        if exit.is_some() {
+            continue;
+        }
+        match tokio::time::timeout_at(deadline, child.wait()).await {
+            Ok(status) => *exit = Some(status.ok().and_then(|s| s.code())),
+            Err(_) => {
+                tracing::warn!(node = %name, "did not stop within the grace period; killing it");
+                let _ = child.start_kill();
+                *exit = Some(child.wait().await.ok().and_then(|s| s.code()));
+            }
+        }
+    }
 }
 
 /// The mission span `(first, last)` gyro epoch of a scenario source, ns; `None` for a telemetry
