@@ -8,70 +8,9 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use common::{ok, padstream};
-
-/// The complete product rows (data lines ending in a line feed) in `path` so far.
-fn complete_rows(path: &Path) -> usize {
-    let Ok(bytes) = std::fs::read(path) else {
-        return 0;
-    };
-    let complete = match bytes.iter().rposition(|&b| b == b'\n') {
-        Some(i) => &bytes[..=i],
-        None => return 0,
-    };
-    // The header's comment lines and the column line are not rows.
-    complete
-        .split(|&b| b == b'\n')
-        .filter(|l| !l.is_empty() && !l.starts_with(b"#") && !l.starts_with(b"time"))
-        .count()
-}
-
-/// Waits (up to 60 s) until the run's product holds at least `n` complete rows: proof that
-/// streaming is under way, not a guess by a fixed sleep. Returns the count seen.
-fn wait_for_rows(path: &Path, n: usize) -> usize {
-    for _ in 0..600 {
-        let rows = complete_rows(path);
-        if rows >= n {
-            return rows;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    panic!("{}: fewer than {n} rows after 60 s", path.display());
-}
-
-/// How many node processes of the launcher `pid`'s run are running.
-fn nodes_running(pid: u32) -> usize {
-    Command::new("pgrep")
-        .args(["-f", &format!("prefix r{pid}x")])
-        .output()
-        .map(|o| String::from_utf8_lossy(&o.stdout).lines().count())
-        .unwrap_or(0)
-}
-
-/// Waits up to 5 s for the nodes of the launcher `pid`'s run to be gone; returns how many are
-/// left.
-fn nodes_left_after_5_s(pid: u32) -> usize {
-    let mut left = nodes_running(pid);
-    for _ in 0..50 {
-        if left == 0 {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-        left = nodes_running(pid);
-    }
-    left
-}
-
-/// The shared-memory objects of the launcher `pid`'s run.
-fn shm_of(pid: u32) -> Vec<std::ffi::OsString> {
-    let prefix = format!("ps_r{pid}x");
-    std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
-        .map(|e| e.file_name())
-        .collect()
-}
+use common::{
+    complete_rows, nodes_left_after_5_s, nodes_running, ok, padstream, shm_of, wait_for_rows,
+};
 
 /// Rows of the default launch's complete product (5800 s at 10 Hz).
 const FULL_ROWS: usize = 58_000;
@@ -315,38 +254,4 @@ fn ctrl_c_stops_the_run_and_cleans_up() {
     );
     let shm = shm_of(pid);
     assert!(shm.is_empty(), "shared memory left behind: {shm:?}");
-}
-
-/// The launcher SIGKILLed mid-stream: its nodes follow it within 5 s (the parent-death
-/// signal), and the shared memory it had no chance to remove is removed by `padstream clean`.
-#[test]
-fn a_killed_launcher_takes_its_nodes_along_and_clean_removes_its_memory() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("orphaned");
-    let mut launcher = Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args(["launch", "launch/default.toml", "--speed", "10", "--out"])
-        .arg(&dir)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let pid = launcher.id();
-    wait_for_rows(&dir.join("product.csv.partial"), 200);
-    launcher.kill().unwrap();
-    launcher.wait().unwrap();
-    assert_eq!(
-        nodes_left_after_5_s(pid),
-        0,
-        "nodes of the killed launcher still run after 5 s"
-    );
-    // The test means something only if the dead run did leave memory behind.
-    assert!(
-        !shm_of(pid).is_empty(),
-        "the killed run left no shared memory to clean"
-    );
-    let text = ok(padstream(&["clean"]));
-    assert!(text.contains("whose launcher is gone"), "{text}");
-    let left = shm_of(pid);
-    assert!(left.is_empty(), "left after `padstream clean`: {left:?}");
 }

@@ -2,6 +2,7 @@
 
 use std::path::Path;
 use std::process::{Command, Output};
+use std::time::Duration;
 
 use serde_json::Value;
 
@@ -106,4 +107,72 @@ pub fn launch_output(launch: &Path, out: &Path, extra: &[&str]) -> Output {
         .env("RUST_LOG", "warn")
         .output()
         .unwrap()
+}
+
+/// The complete product rows (data lines ending in a line feed) in `path` so far.
+#[allow(dead_code)]
+pub fn complete_rows(path: &Path) -> usize {
+    let Ok(bytes) = std::fs::read(path) else {
+        return 0;
+    };
+    let complete = match bytes.iter().rposition(|&b| b == b'\n') {
+        Some(i) => &bytes[..=i],
+        None => return 0,
+    };
+    // The header's comment lines and the column line are not rows.
+    complete
+        .split(|&b| b == b'\n')
+        .filter(|l| !l.is_empty() && !l.starts_with(b"#") && !l.starts_with(b"time"))
+        .count()
+}
+
+/// Waits (up to 60 s) until the run's product holds at least `n` complete rows: proof that
+/// streaming is under way, not a guess by a fixed sleep. Returns the count seen.
+#[allow(dead_code)]
+pub fn wait_for_rows(path: &Path, n: usize) -> usize {
+    for _ in 0..600 {
+        let rows = complete_rows(path);
+        if rows >= n {
+            return rows;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    panic!("{}: fewer than {n} rows after 60 s", path.display());
+}
+
+/// How many node processes of the launcher `pid`'s run are running.
+#[allow(dead_code)]
+pub fn nodes_running(pid: u32) -> usize {
+    Command::new("pgrep")
+        .args(["-f", &format!("prefix r{pid}x")])
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).lines().count())
+        .unwrap_or(0)
+}
+
+/// Waits up to 5 s for the nodes of the launcher `pid`'s run to be gone; returns how many are
+/// left.
+#[allow(dead_code)]
+pub fn nodes_left_after_5_s(pid: u32) -> usize {
+    let mut left = nodes_running(pid);
+    for _ in 0..50 {
+        if left == 0 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        left = nodes_running(pid);
+    }
+    left
+}
+
+/// The shared-memory objects of the launcher `pid`'s run.
+#[allow(dead_code)]
+pub fn shm_of(pid: u32) -> Vec<std::ffi::OsString> {
+    let prefix = format!("ps_r{pid}x");
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .map(|e| e.file_name())
+        .collect()
 }

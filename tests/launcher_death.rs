@@ -1,0 +1,46 @@
+//! A launcher that dies takes its run along: its nodes stop by themselves, and the shared
+//! memory it had no chance to remove goes with the next launch or `padstream clean`.
+//!
+//! A test binary of its own: every launch sweeps the memory of runs whose launcher is gone,
+//! so a launch by a test running beside this one could remove the memory this test must see
+//! left behind first.
+
+mod common;
+
+use std::process::{Command, Stdio};
+
+use common::{nodes_left_after_5_s, ok, padstream, shm_of, wait_for_rows};
+
+/// The launcher SIGKILLed mid-stream: its nodes follow it within 5 s (the parent-death
+/// signal), and the shared memory it had no chance to remove is removed by `padstream clean`.
+#[test]
+fn a_killed_launcher_takes_its_nodes_along_and_clean_removes_its_memory() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("orphaned");
+    let mut launcher = Command::new(env!("CARGO_BIN_EXE_padstream"))
+        .args(["launch", "launch/default.toml", "--speed", "10", "--out"])
+        .arg(&dir)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = launcher.id();
+    wait_for_rows(&dir.join("product.csv.partial"), 200);
+    launcher.kill().unwrap();
+    launcher.wait().unwrap();
+    assert_eq!(
+        nodes_left_after_5_s(pid),
+        0,
+        "nodes of the killed launcher still run after 5 s"
+    );
+    // The test means something only if the dead run did leave memory behind.
+    assert!(
+        !shm_of(pid).is_empty(),
+        "the killed run left no shared memory to clean"
+    );
+    let text = ok(padstream(&["clean"]));
+    assert!(text.contains("whose launcher is gone"), "{text}");
+    let left = shm_of(pid);
+    assert!(left.is_empty(), "left after `padstream clean`: {left:?}");
+}
