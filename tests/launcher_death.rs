@@ -7,9 +7,7 @@
 
 mod common;
 
-use std::process::{Command, Stdio};
-
-use common::{nodes_left_after_5_s, ok, padstream, shm_of, wait_for_rows};
+use common::{launch_default_paced, nodes_left_after_5_s, ok, padstream, shm_of, wait_for_rows};
 
 /// The launcher SIGKILLed mid-stream: its nodes follow it within 5 s (the parent-death
 /// signal), and the shared memory it had no chance to remove is removed by `padstream clean`.
@@ -17,14 +15,7 @@ use common::{nodes_left_after_5_s, ok, padstream, shm_of, wait_for_rows};
 fn a_killed_launcher_takes_its_nodes_along_and_clean_removes_its_memory() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("orphaned");
-    let mut launcher = Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args(["launch", "launch/default.toml", "--speed", "10", "--out"])
-        .arg(&dir)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut launcher = launch_default_paced(&dir);
     let pid = launcher.id();
     wait_for_rows(&dir.join("product.csv.partial"), 200);
     launcher.kill().unwrap();

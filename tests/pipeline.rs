@@ -9,7 +9,8 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use common::{
-    complete_rows, nodes_left_after_5_s, nodes_running, ok, padstream, shm_of, wait_for_rows,
+    complete_rows, launch_default_paced, nodes_left_after_5_s, nodes_running, ok, padstream,
+    shm_of, wait_for_rows,
 };
 
 /// Rows of the default launch's complete product (5800 s at 10 Hz).
@@ -108,14 +109,7 @@ fn a_killed_node_fails_the_run_and_leaves_the_previous_product_untouched() {
     launched(&dir, "max");
     let good = committed(&dir);
     // 10× real time: the run would take ~10 minutes; the ekf is killed once rows exist.
-    let launcher = Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args(["launch", "launch/default.toml", "--speed", "10", "--out"])
-        .arg(&dir)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let launcher = launch_default_paced(&dir);
     let pid = launcher.id();
     // The kill lands mid-stream: product rows exist before it is sent.
     let partial = dir.join("product.csv.partial");
@@ -191,14 +185,7 @@ fn a_killed_node_fails_the_run_and_leaves_the_previous_product_untouched() {
 fn ctrl_c_stops_the_run_and_cleans_up() {
     let tmp = tempfile::tempdir().unwrap();
     // 10× real time: the run would take ~10 minutes.
-    let launcher = Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args(["launch", "launch/default.toml", "--speed", "10", "--out"])
-        .arg(tmp.path().join("interrupted"))
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let launcher = launch_default_paced(&tmp.path().join("interrupted"));
     let pid = launcher.id();
     let mut started = false;
     for _ in 0..100 {

@@ -68,12 +68,18 @@ pub fn write_atomically(path: &Path, text: &str) -> Result<(), OutputError> {
 }
 
 /// Commits a completed run in `out`: every committed file's `.partial` is synced and renamed
-/// into place, then `summary` is written as `summary.json` and any stale
+/// into place (one the run did not write is removed: it was a previous run's), then `summary` is written as `summary.json` and any stale
 /// `summary.json.partial` of a failed attempt is removed. Returns the summary's path.
 pub fn commit(out: &Path, summary: &serde_json::Value) -> Result<PathBuf, OutputError> {
     for name in COMMITTED_FILES {
         let from = partial(out, name);
         if !from.exists() {
+            // This run did not write it (no splicing, no gaps.json): a previous run's copy
+            // would sit beside this run's product as if it were its own.
+            let old = out.join(name);
+            if old.exists() {
+                std::fs::remove_file(&old).map_err(io(&old))?;
+            }
             continue;
         }
         std::fs::File::open(&from)
@@ -140,7 +146,10 @@ mod tests {
         // failure summary goes.
         std::fs::write(partial(out, PRODUCT_FILE), "new product").unwrap();
         std::fs::write(partial(out, AEM_FILE), "new aem").unwrap();
+        // The old run spliced, this one does not: its gaps are not this run's.
+        std::fs::write(out.join(GAPS_FILE), "old gaps").unwrap();
         commit(out, &serde_json::json!({"complete": true})).unwrap();
+        assert!(!out.join(GAPS_FILE).exists());
         assert_eq!(
             std::fs::read_to_string(out.join(PRODUCT_FILE)).unwrap(),
             "new product"

@@ -176,3 +176,18 @@ pub fn shm_of(pid: u32) -> Vec<std::ffi::OsString> {
         .map(|e| e.file_name())
         .collect()
 }
+
+/// Starts `padstream launch launch/default.toml` into `out` at 10× real time (a run of about
+/// ten minutes, long enough to be signalled mid-stream), logging only warnings, with stdout
+/// and stderr piped.
+#[allow(dead_code)]
+pub fn launch_default_paced(out: &Path) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_padstream"))
+        .args(["launch", "launch/default.toml", "--speed", "10", "--out"])
+        .arg(out)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start padstream launch")
+}
