@@ -154,13 +154,28 @@ pub enum NodeKind {
     Recorder,
 }
 
-/// What to do when a node dies (only `never` for now).
+/// What the launcher does when a node fails (exits non-zero, is killed, or stalls past
+/// [`Supervision::stall_timeout_s`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Restart {
-    /// A dead node fails the run.
+    /// A failed node fails the run.
     #[default]
     Never,
+    /// The run is recovered (services/README.md, "Recovery"), at most
+    /// [`NodeSpec::max_restarts`] times for this node; then it fails.
+    OnFailure,
+}
+
+impl std::str::FromStr for Restart {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "never" => Ok(Restart::Never),
+            "on-failure" => Ok(Restart::OnFailure),
+            _ => Err(format!("`{s}` is not a restart policy (never, on-failure)")),
+        }
+    }
 }
 
 /// One node of the run.
@@ -174,9 +189,51 @@ pub struct NodeSpec {
     /// Extra command-line arguments.
     #[serde(default)]
     pub args: Vec<String>,
-    /// Restart policy.
+    /// Restart policy (`restart = "never" | "on-failure"`, default never).
     #[serde(default)]
     pub restart: Restart,
+    /// How often this node's failure may be recovered before the run fails (default 3).
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// Wall seconds between a failure and the recovery (default 1).
+    #[serde(default = "default_restart_delay")]
+    pub restart_delay: f64,
+    /// A node whose loss must not end the run (a recorder): its failure is logged and listed
+    /// in the summary, what it wrote is left marked incomplete, and the run goes on without
+    /// it. It is never restarted.
+    #[serde(default)]
+    pub optional: bool,
+}
+
+fn default_max_restarts() -> u32 {
+    3
+}
+
+fn default_restart_delay() -> f64 {
+    1.0
+}
+
+/// How the launcher watches its nodes (`[supervision]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Supervision {
+    /// Wall seconds a node may make no progress while its inputs wait (or send no health at
+    /// all) before it counts as failed (`stall_timeout`, default 10). It is also how long a
+    /// publisher waits for a full subscriber before it gives up naming it.
+    pub stall_timeout_s: f64,
+}
+
+impl Default for Supervision {
+    fn default() -> Self {
+        Supervision {
+            stall_timeout_s: 10.0,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawSupervision {
+    stall_timeout: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -300,6 +357,8 @@ struct RawLaunch {
     #[serde(default)]
     product: ProductConfig,
     #[serde(default)]
+    supervision: RawSupervision,
+    #[serde(default)]
     node: Vec<NodeSpec>,
 }
 
@@ -326,6 +385,8 @@ pub struct Launch {
     pub splice: SpliceConfig,
     /// The product's object names.
     pub product: ProductConfig,
+    /// How the nodes are watched.
+    pub supervision: Supervision,
     /// The nodes.
     pub nodes: Vec<NodeSpec>,
     /// The launch file.
@@ -470,6 +531,50 @@ impl Launch {
                 ));
             }
         }
+        for (i, n) in raw.node.iter().enumerate() {
+            // Names end up in process arguments, bus port names and JSON lines.
+            let plain = |b: u8| b.is_ascii_alphanumeric() || b"-_.".contains(&b);
+            if n.name.is_empty() || n.name.len() > 32 || !n.name.bytes().all(plain) {
+                return Err(invalid(
+                    &format!("node[{i}].name"),
+                    format!(
+                        "`{}` is not 1 to 32 characters of A-Z a-z 0-9 - _ .",
+                        n.name.escape_debug()
+                    ),
+                ));
+            }
+            if n.max_restarts > 100 {
+                return Err(invalid(
+                    &format!("node[{i}].max_restarts"),
+                    format!("{} is more than 100", n.max_restarts),
+                ));
+            }
+            if !(n.restart_delay.is_finite() && (0.0..=600.0).contains(&n.restart_delay)) {
+                return Err(invalid(
+                    &format!("node[{i}].restart_delay"),
+                    format!("{} is not between 0 and 600 s", n.restart_delay),
+                ));
+            }
+            if n.optional && n.kind != NodeKind::Recorder {
+                return Err(invalid(
+                    &format!("node[{i}].optional"),
+                    format!(
+                        "only a recorder may be optional: the product needs `{}`",
+                        n.name
+                    ),
+                ));
+            }
+        }
+        let stall_timeout_s = match raw.supervision.stall_timeout {
+            None => 10.0,
+            Some(t) if t.is_finite() && (1.0..=3600.0).contains(&t) => t,
+            Some(t) => {
+                return Err(invalid(
+                    "supervision.stall_timeout",
+                    format!("{t} is not between 1 and 3600 s"),
+                ));
+            }
+        };
         let has = |k: NodeKind| raw.node.iter().any(|n| n.kind == k);
         if has(NodeKind::GapDetector) != has(NodeKind::Batch) {
             return Err(invalid(
@@ -488,6 +593,7 @@ impl Launch {
             states,
             splice,
             product: raw.product,
+            supervision: Supervision { stall_timeout_s },
             nodes: raw.node,
             file: path.to_path_buf(),
         })
@@ -558,6 +664,49 @@ mod tests {
         let lonely = GOOD.to_string() + "[[node]]\nname = \"g\"\nkind = \"gap-detector\"\n";
         let e = parse(&lonely).unwrap_err().to_string();
         assert!(e.contains("go together"), "{e}");
+        let node = |extra: &str| {
+            GOOD.to_string() + "[[node]]\nname = \"r\"\nkind = \"recorder\"\n" + extra
+        };
+        let r = parse(&node("")).unwrap();
+        let n = &r.nodes[0];
+        assert_eq!(
+            (n.restart, n.max_restarts, n.restart_delay, n.optional),
+            (Restart::Never, 3, 1.0, false)
+        );
+        assert_eq!(r.supervision.stall_timeout_s, 10.0);
+        let r = parse(&node(
+            "restart = \"on-failure\"\nmax_restarts = 5\nrestart_delay = 0.5\noptional = true\n",
+        ))
+        .unwrap();
+        let n = &r.nodes[0];
+        assert_eq!(
+            (n.restart, n.max_restarts, n.restart_delay, n.optional),
+            (Restart::OnFailure, 5, 0.5, true)
+        );
+        for (extra, key) in [
+            ("restart = \"always\"\n", "unknown variant `always`"),
+            ("max_restarts = 101\n", "node[0].max_restarts"),
+            ("restart_delay = -1.0\n", "node[0].restart_delay"),
+        ] {
+            let e = parse(&node(extra)).unwrap_err().to_string();
+            assert!(e.contains(key), "{extra}: {e}");
+        }
+        let e = parse(
+            &(GOOD.to_string() + "[[node]]\nname = \"e\"\nkind = \"ekf\"\noptional = true\n"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("only a recorder may be optional"), "{e}");
+        let e = parse(&(GOOD.to_string() + "[[node]]\nname = \"a\\\"b\"\nkind = \"ekf\"\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("node[0].name"), "{e}");
+        let e = parse(&(GOOD.to_string() + "[supervision]\nstall_timeout = 0.5\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("supervision.stall_timeout"), "{e}");
+        assert_eq!("on-failure".parse::<Restart>(), Ok(Restart::OnFailure));
+        assert!("sometimes".parse::<Restart>().is_err());
         let twice = GOOD.to_string()
             + "[[node]]\nname = \"a\"\nkind = \"ekf\"\n[[node]]\nname = \"a\"\nkind = \"product\"\n";
         assert!(

@@ -15,7 +15,7 @@ use common::{launch_default_paced, nodes_left_after_5_s, ok, padstream, shm_of, 
 fn a_killed_launcher_takes_its_nodes_along_and_clean_removes_its_memory() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("orphaned");
-    let mut launcher = launch_default_paced(&dir);
+    let mut launcher = launch_default_paced(&dir, &[]);
     let pid = launcher.id();
     wait_for_rows(&dir.join("product.csv.partial"), 200);
     launcher.kill().unwrap();

@@ -109,7 +109,8 @@ fn a_killed_node_fails_the_run_and_leaves_the_previous_product_untouched() {
     launched(&dir, "max");
     let good = committed(&dir);
     // 10× real time: the run would take ~10 minutes; the ekf is killed once rows exist.
-    let launcher = launch_default_paced(&dir);
+    // Without recovery: the failure must end the run (recovery is tests/supervision.rs's).
+    let launcher = launch_default_paced(&dir, &["--restart", "never"]);
     let pid = launcher.id();
     // The kill lands mid-stream: product rows exist before it is sent.
     let partial = dir.join("product.csv.partial");
@@ -185,7 +186,7 @@ fn a_killed_node_fails_the_run_and_leaves_the_previous_product_untouched() {
 fn ctrl_c_stops_the_run_and_cleans_up() {
     let tmp = tempfile::tempdir().unwrap();
     // 10× real time: the run would take ~10 minutes.
-    let launcher = launch_default_paced(&tmp.path().join("interrupted"));
+    let launcher = launch_default_paced(&tmp.path().join("interrupted"), &[]);
     let pid = launcher.id();
     let mut started = false;
     for _ in 0..100 {

@@ -201,6 +201,40 @@ pub fn remove_run_resources(prefix: &RunPrefix) -> usize {
         .count()
 }
 
+/// The iceoryx2 configuration of run `prefix`: its shared-memory names start with
+/// [`RunPrefix::resource_prefix`], so runs cannot see (or clean up) each other's resources.
+pub fn run_config(prefix: &RunPrefix) -> Result<iceoryx2::config::Config, String> {
+    let mut cfg = iceoryx2::config::Config::global_config().clone();
+    let name = prefix.resource_prefix();
+    use iceoryx2::prelude::SemanticString as _;
+    cfg.global.prefix = iceoryx2::prelude::FileName::new(name.as_bytes())
+        .map_err(|e| format!("prefix `{name}`: {e:?}"))?;
+    Ok(cfg)
+}
+
+/// Removes the bus resources of run `prefix`'s dead nodes (killed processes), while the rest
+/// of the run goes on: a lossless publisher blocked on a dead subscriber's full queue stays
+/// blocked until someone does this (docs/iceoryx2.md). Returns how many nodes were removed.
+pub fn remove_dead_nodes(prefix: &RunPrefix) -> usize {
+    use iceoryx2::node::{Node, NodeState};
+    use iceoryx2::prelude::{CallbackProgression, ipc};
+    let Ok(cfg) = run_config(prefix) else {
+        return 0;
+    };
+    let mut removed = 0;
+    let _ = Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::Dead(view) = state
+            && view
+                .blocking_remove_stale_resources(std::time::Duration::from_secs(1))
+                .is_ok()
+        {
+            removed += 1;
+        }
+        CallbackProgression::Continue
+    });
+    removed
+}
+
 /// Shared-memory objects of run `prefix` still present in `/dev/shm`.
 pub fn run_shm_objects(prefix: &RunPrefix) -> usize {
     let start = prefix.resource_prefix();
@@ -228,8 +262,10 @@ pub mod qos {
     /// (with [`BACKPRESSURE_TIMEOUT`]) when a subscriber is full.
     pub const SAFE_OVERFLOW: bool = false;
     /// A publisher blocked longer than this on a full subscriber gives up, counts the message as
-    /// dropped, runs dead-node cleanup and reports it (a dead subscriber would block it forever).
-    pub const BACKPRESSURE_TIMEOUT: Duration = Duration::from_secs(5);
+    /// dropped and names the subscriber (a dead one would block it forever). A launched node
+    /// waits its run's stall timeout instead (`[supervision] stall_timeout`, default 10 s), the
+    /// same in every node, so a stuck consumer is caught by the supervisor first.
+    pub const BACKPRESSURE_TIMEOUT: Duration = Duration::from_secs(10);
     /// Per-subscriber queue of the gyro stream (10 Hz: 100 s of data).
     pub const GYRO_BUFFER: usize = 1024;
     /// Per-subscriber queue of the star stream.
@@ -248,6 +284,8 @@ pub mod qos {
     pub const MAX_SUBSCRIBERS: usize = 8;
     /// Publishers per service.
     pub const MAX_PUBLISHERS: usize = 2;
+    /// Publishers of `<prefix>/health`: one per node.
+    pub const MAX_HEALTH_PUBLISHERS: usize = 16;
     /// Samples a subscriber may hold at once.
     pub const MAX_BORROWED: usize = 4;
     /// Active splice requests per client.

@@ -16,6 +16,8 @@
 //!   completed; a failed run's `summary.json.partial`.
 //! - [`one_process`]: all of the above composed in stream order, with the run summary.
 //! - [`latency`]: gyro → product latency from the nodes' wall-clock logs.
+//! - [`supervision`]: the launcher's reading of the nodes' health reports: which node is
+//!   stalled, since when, why.
 
 pub mod filter_node;
 pub mod gap_detector;
@@ -26,3 +28,4 @@ pub mod product_assembly;
 pub mod product_files;
 pub mod run_outputs;
 pub mod splice_engine;
+pub mod supervision;

@@ -345,6 +345,7 @@ pub fn write_summary(
         "gaps": gap_list,
         "inputs": counts.inputs,
         "nodes": counts.nodes,
+        "supervision": counts.supervision,
         "metrics": {"whole": metrics_json(&whole), "starless": metrics_json(&starless)},
     });
     crate::nodes::run_outputs::commit(out, &summary).map_err(|e| match e {
@@ -362,6 +363,9 @@ pub struct RunCounts {
     pub nodes: serde_json::Value,
     /// What reading each telemetry file found (none for a simulated source).
     pub inputs: Vec<InputReport>,
+    /// How a launched run was supervised: attempts, restarts, optional nodes lost (null for
+    /// an offline run).
+    pub supervision: serde_json::Value,
 }
 
 /// The filter's estimates of a run's telemetry, as the ekf node computes them.
@@ -471,7 +475,11 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
             "published": estimates.len(),
         }
     });
-    let counts = RunCounts { nodes, inputs };
+    let counts = RunCounts {
+        nodes,
+        inputs,
+        supervision: serde_json::Value::Null,
+    };
     let summary_path = write_summary(&out, launch, &data, &estimates, &rows, &gaps, &counts)?;
     Ok(RunOutput {
         product,

@@ -179,12 +179,13 @@ pub fn shm_of(pid: u32) -> Vec<std::ffi::OsString> {
 
 /// Starts `padstream launch launch/default.toml` into `out` at 10× real time (a run of about
 /// ten minutes, long enough to be signalled mid-stream), logging only warnings, with stdout
-/// and stderr piped.
+/// and stderr piped; `extra` arguments after the rest.
 #[allow(dead_code)]
-pub fn launch_default_paced(out: &Path) -> std::process::Child {
+pub fn launch_default_paced(out: &Path, extra: &[&str]) -> std::process::Child {
     Command::new(env!("CARGO_BIN_EXE_padstream"))
         .args(["launch", "launch/default.toml", "--speed", "10", "--out"])
         .arg(out)
+        .args(extra)
         .env("RUST_LOG", "warn")
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())

@@ -18,7 +18,7 @@ use padstream::time::MissionTime;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::rpc::{Active, SpliceServer};
 use padstream_bus::sensors::SensorInputs;
-use padstream_bus::{NodeCounters, Receiver, Sender, WaitSet};
+use padstream_bus::{Health, NodeCounters, Receiver, Sender, WaitSet};
 use padstream_messages::topics::{Stream, Topic, qos};
 use padstream_messages::wire;
 
@@ -30,6 +30,11 @@ struct Cli {
     /// detector and the product must time out in mission time and say so).
     #[arg(long)]
     ignore_requests: bool,
+    /// Fault injection for the recovery tests: stop for this many seconds halfway through
+    /// sending the first splice (saying so in a warning), so that the node can be killed while
+    /// it serves one.
+    #[arg(long)]
+    pause_mid_splice: Option<f64>,
 }
 
 struct Ports {
@@ -70,14 +75,16 @@ fn main() -> anyhow::Result<()> {
             &p,
             SpliceEngine::<C6>::new(tuning, c.splice, c.retention_s),
             &launch,
-            cli.ignore_requests,
+            &cli,
+            bus.health(),
         )?
     } else {
         run(
             &p,
             SpliceEngine::<C15>::new(tuning, c.splice, c.retention_s),
             &launch,
-            cli.ignore_requests,
+            &cli,
+            bus.health(),
         )?
     };
     println!("{}", counters.json_line("batch"));
@@ -88,8 +95,11 @@ fn run<const P: usize>(
     p: &Ports,
     mut engine: SpliceEngine<P>,
     launch: &Launch,
-    ignore_requests: bool,
+    cli: &Cli,
+    health: &Health,
 ) -> anyhow::Result<NodeCounters> {
+    let ignore_requests = cli.ignore_requests;
+    let mut pause = cli.pause_mid_splice;
     let method = launch.splice.splice.method;
     let mut counters = NodeCounters::default();
     let mut active: Vec<(u64, Active)> = Vec::new();
@@ -129,6 +139,7 @@ fn run<const P: usize>(
                 break;
             };
             busy = true;
+            health.progress(m.time_ns);
             engine.on_gyro(&m);
         }
         if !gyro_done && p.inputs.gyro_end.try_receive()?.is_some() {
@@ -179,7 +190,10 @@ fn run<const P: usize>(
             }
         }
         served.clear();
+        // A splice takes a while, and no input is read meanwhile: not a stall.
+        health.busy(true);
         engine.poll(&mut served)?;
+        health.busy(false);
         let held = engine.held();
         most_held = (most_held.0.max(held.0), most_held.1.max(held.1));
         for s in &served {
@@ -194,7 +208,19 @@ fn run<const P: usize>(
                 failure = s.splice.report.failure.as_deref().unwrap_or(""),
                 "splice served"
             );
-            for c in chunks {
+            let half = chunks.len() / 2;
+            for (k, c) in chunks.into_iter().enumerate() {
+                if k == half
+                    && let Some(secs) = pause.take()
+                {
+                    tracing::warn!(
+                        gap = s.gap_id,
+                        "fault injection: pausing {secs} s mid-splice"
+                    );
+                    health.busy(true);
+                    std::thread::sleep(Duration::from_secs_f64(secs.clamp(0.0, 600.0)));
+                    health.busy(false);
+                }
                 match p.out.send(c) {
                     Ok(_) => counters.published += 1,
                     Err(e) => {
@@ -208,6 +234,10 @@ fn run<const P: usize>(
                     tracing::warn!(gap = s.gap_id, "answer to the requester lost: {e}");
                 }
             }
+        }
+        health.counters(&counters);
+        if ended && gaps_done {
+            health.ended();
         }
         if ended && gaps_done && engine.pending() == 0 {
             break;

@@ -28,6 +28,10 @@ pub struct NodeArgs {
     /// gyro epoch; the launcher gives every replay the same one.
     #[arg(long)]
     pub wall_start: Option<u64>,
+    /// Wall seconds a send waits for a full subscriber before it gives up naming it: the
+    /// run's stall timeout (`[supervision] stall_timeout`), given by the launcher.
+    #[arg(long, default_value_t = 10.0)]
+    pub stall_timeout: f64,
     /// Write the wall-clock time of every message sent (replays) or received (product) here,
     /// for latency measurements.
     #[arg(long)]
@@ -46,15 +50,19 @@ impl NodeArgs {
         Ok(launch)
     }
 
-    /// What every node does first: log to stderr, read its launch file, join its run's bus as
-    /// `name`.
+    /// What every node does first: log to stderr, read its launch file, start its heartbeat
+    /// (`health`), join its run's bus as `name`.
     pub fn start(&self, name: &str) -> Result<(padstream::launch::Launch, crate::Bus), String> {
         crate::init_logging();
         die_with_launcher()?;
         let launch = self.load_launch()?;
         let prefix =
             padstream_messages::topics::RunPrefix::new(&self.prefix).map_err(|e| e.to_string())?;
-        let bus = crate::Bus::join(&prefix, name).map_err(|e| e.to_string())?;
+        let health = crate::Health::start(&prefix, name);
+        let patience = Duration::from_secs_f64(self.stall_timeout.clamp(0.1, 3600.0));
+        let bus = crate::Bus::join(&prefix, name)
+            .map_err(|e| e.to_string())?
+            .supervised(health, patience);
         Ok((launch, bus))
     }
 
@@ -70,8 +78,7 @@ impl NodeArgs {
     }
 }
 
-/// The environment variable in which the launcher gives its nodes its process id.
-pub const LAUNCHER_PID_ENV: &str = "PADSTREAM_LAUNCHER_PID";
+pub use padstream::nodes::supervision::LAUNCHER_PID_ENV;
 
 /// A node ends with its launcher: the kernel sends it SIGTERM when the launcher dies, and a
 /// node whose launcher died before that was armed finds its parent changed and stops. Without

@@ -9,10 +9,12 @@
 //! dead nodes and counts the drop.
 
 pub mod args;
+pub mod health;
 pub mod replay;
 pub mod rpc;
 pub mod sensors;
 
+pub use health::Health;
 pub use replay::{ReplaySettings, Replayed, replay, replay_node};
 
 use std::fmt::Debug;
@@ -90,22 +92,24 @@ pub(crate) fn setup<'a>(what: &'static str, name: &'a str) -> impl Fn(String) ->
 }
 
 /// A node's log: to stderr (stdout carries its counters line), filtered by `RUST_LOG`.
+/// iceoryx2's own log keeps to errors (`IOX2_LOG_LEVEL` to change it): its warning that no
+/// config file was found, the defaults being meant, opened every node's log.
 pub fn init_logging() {
+    use std::io::IsTerminal as _;
+    // Colour only on a terminal: a redirected log is read by programs and people with less.
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .init();
+    set_log_level_from_env_or(LogLevel::Error);
 }
 
-/// The iceoryx2 configuration of a run: its shared-memory names start with
-/// [`RunPrefix::resource_prefix`], so runs cannot see (or clean up) each other's resources.
+/// The iceoryx2 configuration of a run (`padstream_messages::topics::run_config`).
 pub fn run_config(prefix: &RunPrefix) -> Result<Config, BusError> {
-    let mut cfg = Config::global_config().clone();
-    let name = prefix.resource_prefix();
-    cfg.global.prefix = FileName::new(name.as_bytes()).map_err(|e| BusError::Name {
-        name: name.clone(),
-        reason: format!("{e:?}"),
-    })?;
-    Ok(cfg)
+    padstream_messages::topics::run_config(prefix).map_err(|reason| BusError::Name {
+        name: prefix.resource_prefix(),
+        reason,
+    })
 }
 
 pub use padstream_messages::topics::remove_run_resources;
@@ -114,6 +118,12 @@ pub use padstream_messages::topics::remove_run_resources;
 pub struct Bus {
     pub(crate) node: Node<ipc::Service>,
     pub(crate) prefix: RunPrefix,
+    /// The node's name: its subscribers carry it as their port name, so a blocked producer
+    /// can say which consumer it waits on.
+    name: String,
+    health: Health,
+    /// How long a send waits for a full subscriber.
+    pub(crate) patience: Duration,
 }
 
 impl Debug for Bus {
@@ -130,7 +140,16 @@ pub struct Sender<T: Debug + ZeroCopySend + 'static> {
     ready: Listener<ipc::Service>,
     data: Notifier<ipc::Service>,
     name: String,
+    health: Health,
+    /// Set by the backpressure handler: the port id of the subscriber a send waits on.
+    stuck: std::sync::Arc<std::sync::Mutex<Option<u128>>>,
+    /// The connected subscribers' port ids and names, for the handler to say whom it waits on.
+    consumers: Consumers,
+    patience: Duration,
 }
+
+/// Port id → port name (the consumer node's name) of a sender's subscribers.
+type Consumers = std::sync::Arc<std::sync::Mutex<Vec<(u128, String)>>>;
 
 /// A subscriber of one topic, with the listener of its `<service>/data` wake-ups.
 pub struct Receiver<T: Debug + ZeroCopySend + 'static> {
@@ -190,7 +209,24 @@ impl Bus {
         Ok(Bus {
             node,
             prefix: prefix.clone(),
+            name: name.to_string(),
+            health: Health::idle(),
+            patience: qos::BACKPRESSURE_TIMEOUT,
         })
+    }
+
+    /// Reports this node's health through `health`, and makes its sends wait at most
+    /// `patience` for a full subscriber (the run's stall timeout): set before the ports are
+    /// made.
+    pub fn supervised(mut self, health: Health, patience: Duration) -> Bus {
+        self.health = health;
+        self.patience = patience;
+        self
+    }
+
+    /// The node's health reports.
+    pub fn health(&self) -> &Health {
+        &self.health
     }
 
     fn service<T: Debug + ZeroCopySend + 'static>(
@@ -245,8 +281,9 @@ impl Bus {
             .map_err(|e| setup("event service", &ready)(format!("{e:?}")))
     }
 
-    /// A lossless publisher of `topic`: it blocks on a full subscriber, for at most
-    /// [`qos::BACKPRESSURE_TIMEOUT`].
+    /// A lossless publisher of `topic`: it blocks on a full subscriber, for at most the bus's
+    /// patience ([`qos::BACKPRESSURE_TIMEOUT`] unless [`Bus::supervised`]), and says so in
+    /// the node's health meanwhile.
     pub fn sender<T: Debug + ZeroCopySend + Copy + 'static>(
         &self,
         topic: Topic,
@@ -260,11 +297,26 @@ impl Bus {
             .listener_builder()
             .create()
             .map_err(|e| setup("listener", &name)(format!("{e:?}")))?;
+        let stuck = std::sync::Arc::new(std::sync::Mutex::new(None));
+        let consumers: Consumers = std::sync::Arc::default();
+        let (health, patience, on) = (self.health.clone(), self.patience, name.clone());
+        let (waiting_on, known) = (stuck.clone(), consumers.clone());
         let publisher = service
             .publisher_builder()
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-            .set_backpressure_handler(|info: &BackpressureInfo| {
-                if info.elapsed_time > qos::BACKPRESSURE_TIMEOUT {
+            .set_backpressure_handler(move |info: &BackpressureInfo| {
+                if let Ok(mut s) = waiting_on.lock()
+                    && s.is_none()
+                {
+                    *s = Some(info.receiver_port_id);
+                    let consumer = known.lock().ok().and_then(|k| {
+                        k.iter()
+                            .find(|(id, _)| *id == info.receiver_port_id)
+                            .map(|(_, n)| n.clone())
+                    });
+                    health.blocked(Some((&on, consumer.as_deref().unwrap_or("?"))));
+                }
+                if info.elapsed_time > patience {
                     BackpressureAction::DiscardDataAndFail
                 } else {
                     BackpressureAction::Retry
@@ -283,6 +335,10 @@ impl Bus {
             ready,
             data,
             name,
+            health: self.health.clone(),
+            stuck,
+            consumers,
+            patience: self.patience,
         })
     }
 
@@ -293,8 +349,14 @@ impl Bus {
         buffer: usize,
     ) -> Result<Receiver<T>, BusError> {
         let (service, name) = self.service::<T>(topic, buffer)?;
+        let port =
+            iceoryx2::port::port_name::PortName::new(&self.name).map_err(|e| BusError::Name {
+                name: self.name.clone(),
+                reason: format!("{e:?}"),
+            })?;
         let subscriber = service
             .subscriber_builder()
+            .name(&port)
             .buffer_size(buffer)
             .create()
             .map_err(|e| setup("subscriber", &name)(format!("{e:?}")))?;
@@ -371,15 +433,36 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
             .map_err(|e| BusError::Send {
                 service: self.name.clone(),
                 reason: format!("{e:?}"),
-            })
+            })?;
+        let mut names = Vec::new();
+        self.service.dynamic_config().list_subscribers(|d| {
+            names.push((d.subscriber_id.value(), d.subscriber_name.to_string()));
+            CallbackProgression::Continue
+        });
+        if let Ok(mut k) = self.consumers.lock() {
+            *k = names;
+        }
+        Ok(())
     }
 
-    /// Sends `msg` to every subscriber, blocking while one is full (at most the backpressure
-    /// timeout: then the message is lost for that subscriber and this returns an error).
+    /// Sends `msg` to every subscriber, blocking while one is full (at most the bus's
+    /// patience: then the message is lost for that subscriber and the error names it).
     pub fn send(&self, msg: T) -> Result<usize, BusError> {
-        let delivered = self.publisher.send_copy(msg).map_err(|e| BusError::Send {
+        let sent = self.publisher.send_copy(msg);
+        let stuck = self.stuck.lock().ok().and_then(|mut s| s.take());
+        if stuck.is_some() {
+            self.health.blocked(None);
+        }
+        let delivered = sent.map_err(|e| BusError::Send {
             service: self.name.clone(),
-            reason: format!("{e:?}"),
+            reason: match stuck {
+                Some(port) => format!(
+                    "{e:?}: subscriber `{}` took nothing for {:?}",
+                    self.subscriber_name(port),
+                    self.patience
+                ),
+                None => format!("{e:?}"),
+            },
         })?;
         // A lost wake-up only delays a consumer until its wait times out; the data is queued.
         let _ = self.data.notify();
@@ -389,6 +472,20 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
     /// The service name.
     pub fn name(&self) -> &str {
         &self.name
+    }
+
+    /// The port name (its node's name) of the subscriber with port id `port`.
+    fn subscriber_name(&self, port: u128) -> String {
+        let mut name = format!("port {port:x}");
+        self.service.dynamic_config().list_subscribers(|d| {
+            if d.subscriber_id.value() == port {
+                name = d.subscriber_name.to_string();
+                CallbackProgression::Stop
+            } else {
+                CallbackProgression::Continue
+            }
+        });
+        name
     }
 
     /// Subscribers attached now (connected or not).

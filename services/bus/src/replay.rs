@@ -168,12 +168,15 @@ pub fn replay<T: Replayed>(
                 tracing::error!("{e}");
             }
         }
+        data.health.counters(&report.counters);
+        data.health.progress(m.time_ns());
         if settings.log_sends {
             report
                 .sends
                 .push((m.seq(), m.time_ns(), unix_ns(SystemTime::now())));
         }
     }
+    data.health.ended();
     let last = messages.last();
     end.send(EndOfStream {
         messages: report.counters.published,

@@ -2,7 +2,7 @@
 //! node the server, and a request's answer is a stream of [`SplicedChunk`]s.
 //!
 //! Neither side may lose a chunk: responses do not overflow (`safe_overflow = false`) and the
-//! server blocks on a full client for at most [`qos::BACKPRESSURE_TIMEOUT`].
+//! server blocks on a full client for at most the bus's patience (the run's stall timeout).
 
 use std::time::Duration;
 
@@ -81,11 +81,12 @@ impl Bus {
     /// The server of `<prefix>/splice`.
     pub fn splice_server(&self) -> Result<SpliceServer, BusError> {
         let (service, name) = self.splice_service()?;
+        let patience = self.patience;
         let server = service
             .server_builder()
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-            .set_backpressure_handler(|info: &BackpressureInfo| {
-                if info.elapsed_time > qos::BACKPRESSURE_TIMEOUT {
+            .set_backpressure_handler(move |info: &BackpressureInfo| {
+                if info.elapsed_time > patience {
                     BackpressureAction::DiscardDataAndFail
                 } else {
                     BackpressureAction::Retry
@@ -171,8 +172,7 @@ impl SpliceServer {
         })
     }
 
-    /// Sends one chunk of an answer (blocking on a full client, at most the backpressure
-    /// timeout).
+    /// Sends one chunk of an answer (blocking on a full client, at most the bus's patience).
     pub fn respond(&self, active: &Active, chunk: SplicedChunk) -> Result<(), BusError> {
         active.send_copy(chunk).map_err(|e| BusError::Send {
             service: self.name.clone(),

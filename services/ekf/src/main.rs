@@ -11,7 +11,7 @@ use padstream::nodes::filter_node::FilterNode;
 use padstream::nodes::message_conversions::estimate_to_wire;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::sensors::SensorInputs;
-use padstream_bus::{NodeCounters, Sender, WaitSet};
+use padstream_bus::{Health, NodeCounters, Sender, WaitSet};
 use padstream_messages::topics::{Stream, Topic, qos};
 use padstream_messages::wire::{self, filter_id};
 
@@ -46,16 +46,17 @@ fn main() -> anyhow::Result<()> {
     ports
         .out_end
         .wait_for_subscribers(cli.node.consumers, timeout)?;
+    let health = bus.health();
     let counters = if launch.states == 6 {
-        run::<C6>(&ports)?
+        run::<C6>(&ports, health)?
     } else {
-        run::<C15>(&ports)?
+        run::<C15>(&ports, health)?
     };
     println!("{}", counters.json_line("ekf"));
     Ok(())
 }
 
-fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
+fn run<const C: usize>(p: &Ports, health: &Health) -> anyhow::Result<NodeCounters> {
     let mut node = FilterNode::<C>::new(FilterTuning::default());
     let mut estimates = Vec::new();
     let (mut gyro_done, mut star_done) = (false, false);
@@ -95,6 +96,7 @@ fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
                 break;
             };
             busy = true;
+            health.progress(m.time_ns);
             node.on_gyro(&m);
         }
         if !gyro_done && p.inputs.gyro_end.try_receive()?.is_some() {
@@ -121,6 +123,12 @@ fn run<const C: usize>(p: &Ports) -> anyhow::Result<NodeCounters> {
                 }
             }
             seq += 1;
+        }
+        counters.received = node.counters.received;
+        counters.rejected = node.counters.rejected;
+        health.counters(&counters);
+        if gyro_done && star_done {
+            health.ended();
         }
         if gyro_done && star_done && node.pending() == 0 {
             break;

@@ -156,7 +156,9 @@ fn malformed_messages_are_rejected_counted_and_the_rest_is_processed() {
     assert!(out.status.success(), "ekf failed: {stderr}");
     let counters: serde_json::Value = stdout
         .lines()
-        .find_map(|l| serde_json::from_str(l).ok())
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        // Health lines come and go; the counters line is the one with a top-level `node`.
+        .find(|v| v.get("node").is_some())
         .unwrap_or_else(|| panic!("no counters line in {stdout:?}"));
     assert_eq!(counters["rejected"], 4, "{counters}");
     assert_eq!(

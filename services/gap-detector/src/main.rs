@@ -21,7 +21,7 @@ use padstream::nodes::message_conversions::method_code;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::rpc::{Pending, SpliceClient};
 use padstream_bus::sensors::SensorInputs;
-use padstream_bus::{NodeCounters, Sender, WaitSet};
+use padstream_bus::{Health, NodeCounters, Sender, WaitSet};
 use padstream_messages::topics::{Stream, Topic, qos};
 use padstream_messages::wire::{self, gap_kind};
 
@@ -64,12 +64,17 @@ fn main() -> anyhow::Result<()> {
     p.gap_end
         .wait_for_subscribers(cli.node.consumers, timeout)?;
     p.splice.wait_for_server(timeout)?;
-    let counters = run(&p, &launch, timeout)?;
+    let counters = run(&p, &launch, timeout, bus.health())?;
     println!("{}", counters.json_line("gap-detector"));
     Ok(())
 }
 
-fn run(p: &Ports, launch: &Launch, peer_timeout: Duration) -> anyhow::Result<NodeCounters> {
+fn run(
+    p: &Ports,
+    launch: &Launch,
+    peer_timeout: Duration,
+    health: &Health,
+) -> anyhow::Result<NodeCounters> {
     let config = launch.splice;
     let method = method_code(config.splice.method).unwrap_or(wire::splice_method::RTS15);
     let mut detector = GapDetector::new(config.gaps);
@@ -216,6 +221,13 @@ fn run(p: &Ports, launch: &Launch, peer_timeout: Duration) -> anyhow::Result<Nod
             } else {
                 k += 1;
             }
+        }
+        if let Some(t) = detector.last_gyro_ns() {
+            health.progress(t);
+        }
+        health.counters(&counters);
+        if ended {
+            health.ended();
         }
         if ended && requests.is_empty() && queued.is_empty() {
             break;

@@ -183,6 +183,14 @@ fn main() -> anyhow::Result<()> {
             }
         }
         ekf_done |= ekf_ending;
+        let health = bus.health();
+        if let Some(t) = last {
+            health.progress(t);
+        }
+        health.counters(&counters);
+        if ekf_done && gaps_done && chunks_done {
+            health.ended();
+        }
         if let Some(t) = last {
             for (gap, end) in &gap_end {
                 if t >= *end {

@@ -139,7 +139,10 @@ fn main() -> anyhow::Result<()> {
             .map(|(t, n)| (t.suffix().to_string(), n.to_string()))
             .collect(),
     };
-    let mut rec = Recorder::create(&path, &header)?;
+    // Written under a temporary name and renamed when every stream has ended: a recorder
+    // that dies leaves `<file>.partial`, never a recording that looks whole.
+    let writing = PathBuf::from(format!("{}.partial", path.display()));
+    let mut rec = Recorder::create(&writing, &header)?;
 
     // Subscribed to everything before a publisher sends (the launcher starts the recorder
     // with the consumers); each publisher waits for this announcement.
@@ -166,6 +169,7 @@ fn main() -> anyhow::Result<()> {
         for tap in &data {
             busy += tap.drain(&mut rec, &mut counters)?;
         }
+        bus.health().counters(&counters);
         if ended.iter().all(|&d| d) {
             break;
         }
@@ -175,6 +179,8 @@ fn main() -> anyhow::Result<()> {
     }
     drop(guards);
     let counts = rec.finish()?;
+    std::fs::rename(&writing, &path)
+        .with_context(|| format!("renaming {} into place", writing.display()))?;
     tracing::info!(file = %path.display(), messages = counts.iter().sum::<u64>(), "recording written");
     println!("{}", counters.json_line("recorder"));
     Ok(())

@@ -8,19 +8,18 @@
 //! shared-memory resources, and fails if a node failed or anything was dropped or rejected.
 
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 
 use anyhow::{Context, bail};
 use padstream::formats::csv::read_csv;
-use padstream::launch::{Launch, NodeKind};
+use padstream::launch::{Launch, NodeKind, Restart};
 use padstream::nodes::one_process::{load_source_reported, write_summary};
 use padstream::nodes::run_outputs::{GAPS_FILE, PRODUCT_FILE, partial, record_failure};
 use padstream::offline::ProductRow;
 use padstream_messages::topics::{
     RunPrefix, remove_run_resources, remove_stale_runs, run_shm_objects,
 };
-use tokio::io::AsyncBufReadExt;
-use tokio::process::Command;
+
+use crate::supervise;
 
 /// Arguments of `padstream launch`.
 #[derive(Debug, clap::Args)]
@@ -45,6 +44,9 @@ pub struct Args {
     /// failed node) before they are killed.
     #[arg(long, default_value_t = 5.0)]
     grace: f64,
+    /// Restart policy of every node, over the launch file's (`never`, `on-failure`).
+    #[arg(long)]
+    restart: Option<Restart>,
     #[command(flatten)]
     input: padstream::launch::InputArgs,
 }
@@ -59,20 +61,9 @@ impl Args {
             latency: false,
             start_delay: 5.0,
             grace: 5.0,
+            restart: None,
             input: padstream::launch::InputArgs::default(),
         }
-    }
-}
-
-fn binary(kind: NodeKind) -> &'static str {
-    match kind {
-        NodeKind::GyroReplay => "padstream-gyro-replay",
-        NodeKind::StarReplay => "padstream-star-replay",
-        NodeKind::Ekf => "padstream-ekf",
-        NodeKind::GapDetector => "padstream-gap-detector",
-        NodeKind::Batch => "padstream-batch",
-        NodeKind::Product => "padstream-product",
-        NodeKind::Recorder => "padstream-recorder",
     }
 }
 
@@ -88,50 +79,37 @@ fn start_order(kind: NodeKind) -> u8 {
     }
 }
 
-/// How many subscribers of a node's output stream its publishers wait for.
-fn consumers(kind: NodeKind, nodes: &[padstream::launch::NodeSpec]) -> usize {
-    let count = |ks: &[NodeKind]| nodes.iter().filter(|n| ks.contains(&n.kind)).count();
-    // A recorder subscribes to every published topic.
-    let recorders = count(&[NodeKind::Recorder]);
-    match kind {
-        NodeKind::GyroReplay | NodeKind::StarReplay => {
-            count(&[NodeKind::Ekf, NodeKind::GapDetector, NodeKind::Batch]) + recorders
-        }
-        NodeKind::Ekf | NodeKind::GapDetector | NodeKind::Batch => {
-            count(&[NodeKind::Product]) + recorders
-        }
-        NodeKind::Product | NodeKind::Recorder => 0,
-    }
-}
-
-/// The service binaries live beside this one (cargo builds the workspace's binaries into one
-/// directory).
-fn locate(name: &str) -> anyhow::Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating the padstream binary")?;
-    let dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
-    let path = dir.join(name);
-    if !path.exists() {
-        bail!(
-            "{}: service binary not found (build them with `cargo build --workspace`)",
-            path.display()
-        );
-    }
-    Ok(path)
-}
-
-struct Outcome {
-    name: String,
-    code: Option<i32>,
-    counters: Option<serde_json::Value>,
+/// A recovered failure, as summary.json lists it.
+#[derive(Debug, Clone, serde::Serialize)]
+struct Recovery {
+    /// The node that failed or stalled.
+    node: String,
+    /// What happened.
+    cause: String,
+    /// The attempt that failed (from 1).
+    attempt: u32,
+    /// Mission time the product had reached, s.
+    mission_time_s: f64,
+    /// Wall seconds since the launch, at the failure.
+    wall_time_s: f64,
+    /// Wall seconds from the failure until the next attempt's product was back where it was.
+    recovered_after_s: Option<f64>,
+    /// How it resumed.
+    resumed: String,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let mut launch = Launch::from_file(&args.launch)?;
     launch.input = args.input.apply(launch.input).map_err(anyhow::Error::msg)?;
+    if let Some(policy) = args.restart {
+        for n in &mut launch.nodes {
+            n.restart = policy;
+        }
+    }
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.subsec_nanos());
-    let prefix = RunPrefix::new(&format!("r{}x{nanos}", std::process::id()))?;
     // Runs whose launcher was killed left their shared memory behind: remove it now.
     let (stale, files) = remove_stale_runs();
     if stale > 0 {
@@ -146,6 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("{}: the launch file has no [[node]]", args.launch.display());
     }
     nodes.sort_by_key(|n| start_order(n.kind));
+    supervise::locate_all(&nodes)?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -157,140 +136,143 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => launch.speed,
     };
     let paced = matches!(speed, padstream::launch::Speed::Factor(_));
-    let wall_start = (std::time::SystemTime::now()
-        + std::time::Duration::from_secs_f64(args.start_delay.clamp(0.0, 600.0)))
-    .duration_since(std::time::UNIX_EPOCH)
-    .map_or(0, |d| d.as_nanos());
+    let start_delay = std::time::Duration::from_secs_f64(args.start_delay.clamp(0.0, 600.0));
+    // Every attempt keeps the first one's clock: a recovered paced run catches up at full
+    // speed, then goes on at its pace, as if nothing had happened.
+    let wall_start = (std::time::SystemTime::now() + start_delay)
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
     let latency_dir = out_dir.join("latency");
     // Mission time starts at the replays' common start in a paced run.
     let clock_start = if paced {
-        started + std::time::Duration::from_secs_f64(args.start_delay.clamp(0.0, 600.0))
+        started + start_delay
     } else {
         started
     };
     let mission = mission_span(&launch);
     let grace = std::time::Duration::from_secs_f64(args.grace.clamp(0.0, 600.0));
+    let stall_timeout = std::time::Duration::from_secs_f64(launch.supervision.stall_timeout_s);
     let bar = progress_bar(mission);
     let done_ns = std::sync::Arc::new(std::sync::atomic::AtomicI64::new(0));
-    let outcomes = runtime.block_on(async {
-        let mut children = Vec::new();
-        for node in &nodes {
-            let mut cmd = Command::new(locate(binary(node.kind))?);
-            cmd.arg("--launch")
-                .arg(&args.launch)
-                .arg("--prefix")
-                .arg(prefix.as_str())
-                .arg("--consumers")
-                .arg(consumers(node.kind, &nodes).to_string())
-                .args(&node.args)
-                .args(args.input.to_args())
-                .env("PADSTREAM_LAUNCHER_PID", std::process::id().to_string())
-                .stdout(Stdio::piped())
-                .kill_on_drop(true);
-            if let Some(s) = &args.speed {
-                cmd.arg("--speed").arg(s);
-            }
-            if let Some(o) = &args.out {
-                cmd.arg("--out").arg(o);
-            }
-            if paced && matches!(node.kind, NodeKind::GyroReplay | NodeKind::StarReplay) {
-                cmd.arg("--wall-start").arg(wall_start.to_string());
-            }
-            if args.latency && matches!(node.kind, NodeKind::GyroReplay | NodeKind::Product) {
-                cmd.arg("--latency-log")
-                    .arg(latency_dir.join(format!("{}.csv", node.name)));
-            }
-            let child = cmd
-                .spawn()
-                .with_context(|| format!("starting node `{}`", node.name))?;
-            children.push((node.name.clone(), child));
-        }
-        // Read each node's stdout while it runs: progress lines, then its counters line.
-        let mut running = Vec::new();
-        for (name, mut child) in children {
-            let stdout = child.stdout.take();
-            let done_ns = done_ns.clone();
-            let reader = tokio::spawn(async move {
-                let mut counters = None;
-                if let Some(out) = stdout {
-                    let mut lines = tokio::io::BufReader::new(out).lines();
-                    while let Ok(Some(line)) = lines.next_line().await {
-                        let Ok(v) = serde_json::from_str::<serde_json::Value>(&line) else {
-                            continue;
-                        };
-                        if let Some(t) = v["progress_ns"].as_i64() {
-                            done_ns.store(t, std::sync::atomic::Ordering::Relaxed);
-                        } else if v.get("node").is_some() {
-                            counters = Some(v);
+    let mut common_args = args.input.to_args();
+    if let Some(s) = &args.speed {
+        common_args.extend(["--speed".to_string(), s.clone()]);
+    }
+    if let Some(o) = &args.out {
+        common_args.extend(["--out".to_string(), o.display().to_string()]);
+    }
+    let created_unix_s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let mut recoveries: Vec<Recovery> = Vec::new();
+    let mut lost = Vec::new();
+    let mut prefixes = Vec::new();
+    let used = |recoveries: &[Recovery], name: &str| {
+        recoveries.iter().filter(|r| r.node == name).count() as u32
+    };
+    let can_recover = |recoveries: &[Recovery], name: &str| {
+        nodes.iter().any(|n| {
+            n.name == name
+                && n.restart == Restart::OnFailure
+                && used(recoveries, name) < n.max_restarts
+        })
+    };
+    // Each attempt runs on a bus prefix of its own: nothing of a failed attempt (a dead
+    // node's ports, a message in a queue) can reach the next.
+    let ended = loop {
+        let attempt = prefixes.len() as u32 + 1;
+        let prefix = RunPrefix::new(&format!("r{}x{nanos:09}{attempt}", std::process::id()))?;
+        prefixes.push(prefix.clone());
+        done_ns.store(0, std::sync::atomic::Ordering::Relaxed);
+        let recoverable = |name: &str| can_recover(&recoveries, name);
+        let spec = supervise::Attempt {
+            launch_file: &args.launch,
+            nodes: &nodes,
+            prefix: &prefix,
+            common_args: common_args.clone(),
+            wall_start: paced.then_some(wall_start),
+            latency_dir: args.latency.then(|| latency_dir.clone()),
+            stall_timeout,
+            grace,
+            recoverable: &recoverable,
+            done_ns: done_ns.clone(),
+            launched: started,
+            created_unix_s,
+        };
+        let last = recoveries.last().map(|r| r.mission_time_s);
+        let failed_at = recoveries.last().map_or(0.0, |r| r.wall_time_s);
+        let watched = runtime.block_on(async {
+            let run = spec.run(&mut lost);
+            tokio::pin!(run);
+            let mut back = None;
+            loop {
+                tokio::select! {
+                    end = &mut run => break end.map(|e| (e, back)),
+                    _ = tokio::time::sleep(std::time::Duration::from_millis(50)) => {
+                        let t = done_ns.load(std::sync::atomic::Ordering::Relaxed);
+                        update_bar(&bar, &mission, t, clock_start);
+                        if back.is_none() && let Some(m) = last.filter(|m| t as f64 * 1e-9 >= *m) {
+                            let at = std::time::Instant::now();
+                            back = Some(at);
+                            println!(
+                                "recovered: the product is back at {m:.0} s of mission time, \
+                                 {:.1} s after the failure",
+                                at.duration_since(started).as_secs_f64() - failed_at
+                            );
                         }
                     }
                 }
-                counters
-            });
-            running.push((name, child, reader, None::<Option<i32>>));
+            }
+        });
+        let removed = remove_run_resources(&prefix);
+        tracing::debug!(prefix = %prefix, removed, "attempt's resources removed");
+        let (end, back) = match watched {
+            Ok(e) => e,
+            Err(e) => break Err(e),
+        };
+        if let (Some(r), Some(at)) = (recoveries.last_mut(), back) {
+            r.recovered_after_s = Some(at.duration_since(started).as_secs_f64() - r.wall_time_s);
         }
-        let mut terminate =
-            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-                .context("listening for SIGTERM")?;
-        // Supervise: when a node fails, stop the others (they would wait for it forever).
-        let mut failing: Option<String> = None;
-        loop {
-            tokio::select! {
-                _ = terminate.recv() => {
-                    stop_nodes(&mut running, grace).await;
-                    bail!("terminated (SIGTERM): the run's nodes were stopped");
-                }
-                _ = tokio::signal::ctrl_c() => {
-                    stop_nodes(&mut running, grace).await;
-                    bail!("interrupted: the run's nodes were stopped");
-                }
-                _ = tokio::time::sleep(std::time::Duration::from_millis(20)) => {}
+        match end {
+            supervise::AttemptEnd::Failed { node, cause, .. }
+                if can_recover(&recoveries, &node) =>
+            {
+                let spec = nodes.iter().find(|n| n.name == node);
+                let delay = spec.map_or(0.0, |n| n.restart_delay);
+                let reached = done_ns.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9;
+                println!(
+                    "{cause} at {reached:.0} s of mission time; recovering (restart {} of {})",
+                    used(&recoveries, &node) + 1,
+                    spec.map_or(0, |n| n.max_restarts)
+                );
+                recoveries.push(Recovery {
+                    node,
+                    cause,
+                    attempt,
+                    mission_time_s: reached,
+                    wall_time_s: started.elapsed().as_secs_f64(),
+                    recovered_after_s: None,
+                    resumed: "every node restarted on a new bus prefix; the replays resent \
+                              from the first sample, the others recomputed from their \
+                              initial state and the product was rewritten from its first \
+                              row (identical by determinism)"
+                        .into(),
+                });
+                std::thread::sleep(std::time::Duration::from_secs_f64(delay));
             }
-            update_bar(
-                &bar,
-                &mission,
-                done_ns.load(std::sync::atomic::Ordering::Relaxed),
-                clock_start,
-            );
-            for (name, child, _, exit) in running.iter_mut() {
-                if exit.is_none()
-                    && let Ok(Some(status)) = child.try_wait()
-                {
-                    *exit = Some(status.code());
-                    if !status.success() && failing.is_none() {
-                        failing = Some(format!("node `{name}` failed ({status})"));
-                        tracing::error!(node = %name, %status, "node failed; stopping the run");
-                    }
-                }
-            }
-            if failing.is_some() {
-                stop_nodes(&mut running, grace).await;
-                for (_, child, _, exit) in running.iter_mut() {
-                    if exit.is_none() {
-                        *exit = Some(child.wait().await.ok().and_then(|s| s.code()));
-                    }
-                }
-            }
-            if running.iter().all(|r| r.3.is_some()) {
-                break;
-            }
+            other => break Ok(other),
         }
-        let mut outcomes = Vec::new();
-        for (name, _, reader, exit) in running {
-            let counters = reader.await.ok().flatten();
-            outcomes.push(Outcome {
-                name,
-                code: exit.flatten(),
-                counters,
-            });
-        }
-        Ok::<_, anyhow::Error>((outcomes, failing))
-    });
+    };
     bar.finish_and_clear();
-    let removed = remove_run_resources(&prefix);
     // How far the product got, for the status line and a failed run's summary.
     let reached_s = done_ns.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9;
     let span_s = mission.map(|(t0, t1)| (t1 - t0) as f64 * 1e-9);
+    let supervision = serde_json::json!({
+        "attempts": prefixes.len(),
+        "restarts": recoveries,
+        "lost_optional_nodes": lost,
+        "stall_timeout_s": launch.supervision.stall_timeout_s,
+    });
     let stopped = |cause: &str, nodes: serde_json::Value| -> anyhow::Result<()> {
         let details = serde_json::json!({
             "launch": launch.name,
@@ -298,6 +280,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "mission_time_reached_s": reached_s,
             "mission_span_s": span_s,
             "nodes": nodes,
+            "supervision": supervision,
         });
         let path = record_failure(&out_dir, cause, details)?;
         match span_s {
@@ -309,20 +292,100 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         tracing::warn!(summary = %path.display(), "the run did not complete; the previous product, if any, is untouched");
         Ok(())
     };
-    let (outcomes, first_failure) = match outcomes {
-        Ok(o) => o,
+    let failed_nodes = |outcomes: &[supervise::NodeOutcome]| -> serde_json::Value {
+        outcomes
+            .iter()
+            .map(|o| {
+                let v = serde_json::json!({"exit": o.code, "counters": o.counters});
+                (o.name.clone(), v)
+            })
+            .collect::<serde_json::Map<_, _>>()
+            .into()
+    };
+    let outcomes = match ended {
         Err(e) => {
             stopped(&e.to_string(), serde_json::Value::Null)?;
             return Err(e);
         }
+        Ok(supervise::AttemptEnd::Stopped { cause, outcomes }) => {
+            stopped(&cause, failed_nodes(&outcomes))?;
+            bail!("{cause}");
+        }
+        Ok(supervise::AttemptEnd::Failed {
+            cause, outcomes, ..
+        }) => {
+            let cause = format!("{cause}; the other nodes were stopped");
+            print_counters(&outcomes);
+            stopped(&cause, failed_nodes(&outcomes))?;
+            bail!("{cause}");
+        }
+        Ok(supervise::AttemptEnd::Finished(outcomes)) => outcomes,
     };
+    let lost_messages = print_counters(&outcomes);
+    tracing::info!(
+        prefixes = prefixes.len(),
+        seconds = format!("{:.2}", started.elapsed().as_secs_f64()),
+        left_in_shm = prefixes.iter().map(run_shm_objects).sum::<usize>(),
+        "run finished"
+    );
+    // A paced run's clock starts at the replays' common start, after the start delay.
+    let wall = clock_start.elapsed().as_secs_f64().max(1e-9);
+    if let Some((t0, t1)) = mission {
+        let span = (t1 - t0) as f64 * 1e-9;
+        println!(
+            "{span:.0} s of mission time in {wall:.2} s{}: {:.1}× real time",
+            if paced { " from the common start" } else { "" },
+            span / wall
+        );
+    }
+    // The run summary: every node's counters and, with truth, the metrics.
+    let out = out_dir.clone();
+    let node_counters: serde_json::Map<String, serde_json::Value> = outcomes
+        .iter()
+        .map(|o| (o.name.clone(), o.counters.clone().unwrap_or_default()))
+        .collect();
+    let rows = read_csv::<ProductRow>(&partial(&out, PRODUCT_FILE))?.records;
+    // The replays logged their files' rejections; here they are only summed up.
+    let mut quiet = launch.clone();
+    quiet.input.owned = padstream::formats::validation::FilesOwned::Nothing;
+    let (data, _, inputs) = load_source_reported(&quiet)?;
+    for report in inputs.iter().filter(|r| r.rejected > 0) {
+        tracing::warn!("{report} (listed in summary.json)");
+    }
+    // The EKF's own rows for the gap-only comparison: the ekf node computes exactly these.
+    let (ekf, _) = padstream::nodes::one_process::run_filter(&launch, &data)?;
+    let gaps_path = partial(&out, GAPS_FILE);
+    let gaps: Vec<padstream::nodes::product_assembly::GapSummary> = if launch.splices() {
+        let text = std::fs::read_to_string(&gaps_path)
+            .with_context(|| format!("reading {}", gaps_path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", gaps_path.display()))?
+    } else {
+        Vec::new()
+    };
+    let counts = padstream::nodes::one_process::RunCounts {
+        nodes: node_counters.into(),
+        inputs,
+        supervision,
+    };
+    let summary = write_summary(&out, &launch, &data, &ekf, &rows, &gaps, &counts)?;
+    tracing::info!(summary = %summary.display(), "run summary written");
+    if args.latency {
+        report_latency(&latency_dir, &out, &nodes_of(&launch))?;
+    }
+    if lost_messages > 0 {
+        bail!("{lost_messages} message(s) were dropped or rejected");
+    }
+    Ok(())
+}
+
+/// Prints the nodes' counter table; returns the messages dropped or rejected.
+fn print_counters(outcomes: &[supervise::NodeOutcome]) -> u64 {
     println!(
         "{:<14} {:>5} {:>10} {:>9} {:>8} {:>10}",
         "node", "exit", "received", "rejected", "dropped", "published"
     );
-    let mut failed = Vec::new();
     let mut lost = 0;
-    for o in &outcomes {
+    for o in outcomes {
         let c = |k: &str| o.counters.as_ref().and_then(|v| v[k].as_u64()).unwrap_or(0);
         println!(
             "{:<14} {:>5} {:>10} {:>9} {:>8} {:>10}",
@@ -333,123 +396,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             c("dropped"),
             c("published")
         );
-        if o.code != Some(0) {
-            failed.push(o.name.clone());
-        }
         lost += c("dropped") + c("rejected");
     }
-    tracing::info!(
-        prefix = %prefix,
-        seconds = format!("{:.2}", started.elapsed().as_secs_f64()),
-        removed_resources = removed,
-        left_in_shm = run_shm_objects(&prefix),
-        "run finished"
-    );
-    // A paced run's clock starts at the replays' common start, after the start delay.
-    let wall = clock_start.elapsed().as_secs_f64().max(1e-9);
-    let complete = first_failure.is_none() && failed.is_empty();
-    if let (Some((t0, t1)), true) = (mission, complete) {
-        let span = (t1 - t0) as f64 * 1e-9;
-        println!(
-            "{span:.0} s of mission time in {wall:.2} s{}: {:.1}× real time",
-            if paced { " from the common start" } else { "" },
-            span / wall
-        );
-    }
-    if complete {
-        // The run summary: every node's counters and, with truth, the metrics.
-        let out = out_dir.clone();
-        let nodes: serde_json::Map<String, serde_json::Value> = outcomes
-            .iter()
-            .map(|o| (o.name.clone(), o.counters.clone().unwrap_or_default()))
-            .collect();
-        let rows = read_csv::<ProductRow>(&partial(&out, PRODUCT_FILE))?.records;
-        // The replays logged their files' rejections; here they are only summed up.
-        let mut quiet = launch.clone();
-        quiet.input.owned = padstream::formats::validation::FilesOwned::Nothing;
-        let (data, _, inputs) = load_source_reported(&quiet)?;
-        for report in inputs.iter().filter(|r| r.rejected > 0) {
-            tracing::warn!("{report} (listed in summary.json)");
-        }
-        // The EKF's own rows for the gap-only comparison: the ekf node computes exactly these.
-        let (ekf, _) = padstream::nodes::one_process::run_filter(&launch, &data)?;
-        let gaps_path = partial(&out, GAPS_FILE);
-        let gaps: Vec<padstream::nodes::product_assembly::GapSummary> = if launch.splices() {
-            let text = std::fs::read_to_string(&gaps_path)
-                .with_context(|| format!("reading {}", gaps_path.display()))?;
-            serde_json::from_str(&text)
-                .with_context(|| format!("parsing {}", gaps_path.display()))?
-        } else {
-            Vec::new()
-        };
-        let counts = padstream::nodes::one_process::RunCounts {
-            nodes: nodes.into(),
-            inputs,
-        };
-        let summary = write_summary(&out, &launch, &data, &ekf, &rows, &gaps, &counts)?;
-        tracing::info!(summary = %summary.display(), "run summary written");
-        if args.latency {
-            report_latency(&latency_dir, &out, &nodes_of(&launch))?;
-        }
-    }
-    if !complete {
-        let nodes: serde_json::Map<String, serde_json::Value> = outcomes
-            .iter()
-            .map(|o| {
-                let v = serde_json::json!({"exit": o.code, "counters": o.counters});
-                (o.name.clone(), v)
-            })
-            .collect();
-        let cause = match &first_failure {
-            Some(first) => format!("{first}; the other nodes were stopped"),
-            None => format!("node(s) failed: {}", failed.join(", ")),
-        };
-        stopped(&cause, nodes.into())?;
-        bail!("{cause}");
-    }
-    if lost > 0 {
-        bail!("{lost} message(s) were dropped or rejected");
-    }
-    Ok(())
-}
-
-/// A node being supervised: its name, process, stdout reader, and exit code once it ended
-/// (`Some(None)`: ended by a signal).
-type Running = (
-    String,
-    tokio::process::Child,
-    tokio::task::JoinHandle<Option<serde_json::Value>>,
-    Option<Option<i32>>,
-);
-
-/// Stops the nodes still running: SIGTERM, up to `grace` for them to drain and flush (the
-/// product node writes out what it has), then SIGKILL. All are reaped before it returns, so
-/// none re-creates the run's shared memory after it is removed.
-async fn stop_nodes(running: &mut [Running], grace: std::time::Duration) {
-    for (_, child, _, exit) in running.iter() {
-        if exit.is_none()
-            && let Some(pid) = child.id().and_then(|p| i32::try_from(p).ok())
-        {
-            let _ = nix::sys::signal::kill(
-                nix::unistd::Pid::from_raw(pid),
-                nix::sys::signal::Signal::SIGTERM,
-            );
-        }
-    }
-    let deadline = tokio::time::Instant::now() + grace;
-    for (name, child, _, exit) in running.iter_mut() {
-        if exit.is_some() {
-            continue;
-        }
-        match tokio::time::timeout_at(deadline, child.wait()).await {
-            Ok(status) => *exit = Some(status.ok().and_then(|s| s.code())),
-            Err(_) => {
-                tracing::warn!(node = %name, "did not stop within the grace period; killing it");
-                let _ = child.start_kill();
-                *exit = Some(child.wait().await.ok().and_then(|s| s.code()));
-            }
-        }
-    }
+    lost
 }
 
 /// The mission span `(first, last)` gyro epoch of a scenario source, ns; `None` for a telemetry

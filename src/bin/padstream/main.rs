@@ -7,6 +7,7 @@ mod noise;
 mod replay;
 mod run;
 mod simulate;
+mod supervise;
 mod tables;
 
 use std::process::ExitCode;
@@ -46,8 +47,11 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    use std::io::IsTerminal as _;
+    // Colour only on a terminal: a redirected log is read by programs and people with less.
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
