@@ -80,44 +80,69 @@ pub fn metrics(
     truth: &[TruthSample],
     keep: impl Fn(MissionTime) -> bool,
 ) -> Option<Metrics> {
-    let errs: Vec<_> = errors(estimates, truth)
-        .into_iter()
-        .filter(|(t, _, _)| keep(*t))
-        .collect();
-    if errs.is_empty() {
-        return None;
+    let mut acc = Accumulator::default();
+    for (t, e, s) in errors(estimates, truth) {
+        if keep(t) {
+            acc.push(&e, &s);
+        }
     }
-    let n = errs.len() as f64;
-    let mut m = Metrics {
-        samples: errs.len(),
-        ..Metrics::default()
-    };
-    for axis in 0..3 {
-        let mean = errs.iter().map(|(_, e, _)| e[axis]).sum::<f64>() / n;
-        let var = errs
-            .iter()
-            .map(|(_, e, _)| (e[axis] - mean).powi(2))
-            .sum::<f64>()
-            / n;
-        let ms = errs.iter().map(|(_, e, _)| e[axis].powi(2)).sum::<f64>() / n;
-        let max_abs = errs
-            .iter()
-            .fold(0.0_f64, |a, (_, e, _)| a.max(e[axis].abs()));
-        let within = errs
-            .iter()
-            .filter(|(_, e, s)| e[axis].abs() < s[axis])
-            .count() as f64
-            / n;
-        m.axes[axis] = AxisStats {
-            std: var.sqrt(),
-            rms: ms.sqrt(),
-            max_abs,
-            mean,
+    acc.finish()
+}
+
+/// [`Metrics`] accumulated one sample at a time, in constant memory, so that a streaming node
+/// can keep them as it writes (the product node's summary) and get what [`metrics`] gives the
+/// offline run: both use this. Means and variances by Welford's update, which keeps the
+/// precision of the two-pass formula (no sum of squares minus the squared mean).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Accumulator {
+    n: usize,
+    mean: [f64; 3],
+    m2: [f64; 3],
+    mean_sq: [f64; 3],
+    max_abs: [f64; 3],
+    within: [usize; 3],
+}
+
+impl Accumulator {
+    /// Adds one sample: the body-frame error (rad) and the estimate's 1-sigma (rad).
+    pub fn push(&mut self, error: &Vector3<f64>, sigma: &Vector3<f64>) {
+        self.n += 1;
+        let n = self.n as f64;
+        for axis in 0..3 {
+            let e = error[axis];
+            let delta = e - self.mean[axis];
+            self.mean[axis] += delta / n;
+            self.m2[axis] += delta * (e - self.mean[axis]);
+            self.mean_sq[axis] += (e * e - self.mean_sq[axis]) / n;
+            self.max_abs[axis] = self.max_abs[axis].max(e.abs());
+            if e.abs() < sigma[axis] {
+                self.within[axis] += 1;
+            }
+        }
+    }
+
+    /// The metrics so far; `None` before the first sample.
+    pub fn finish(&self) -> Option<Metrics> {
+        if self.n == 0 {
+            return None;
+        }
+        let n = self.n as f64;
+        let mut m = Metrics {
+            samples: self.n,
+            ..Metrics::default()
         };
-        m.within_one_sigma[axis] = within;
+        for axis in 0..3 {
+            m.axes[axis] = AxisStats {
+                std: (self.m2[axis] / n).max(0.0).sqrt(),
+                rms: self.mean_sq[axis].max(0.0).sqrt(),
+                max_abs: self.max_abs[axis],
+                mean: self.mean[axis],
+            };
+            m.within_one_sigma[axis] = self.within[axis] as f64 / n;
+        }
+        m.pointing = (m.axes[0].std.powi(2) + m.axes[1].std.powi(2)).sqrt();
+        Some(m)
     }
-    m.pointing = (m.axes[0].std.powi(2) + m.axes[1].std.powi(2)).sqrt();
-    Some(m)
 }
 
 /// A table in the dissertation's layout: per row the roll, pitch and yaw standard deviations
@@ -197,5 +222,35 @@ mod tests {
         assert!((m.pointing_arcsec() - 5f64.sqrt()).abs() < 1e-9);
         assert_eq!(m.within_one_sigma[0], 0.5);
         assert!(metrics(&est, &truth, |t| t.ns() > 10).is_none());
+    }
+
+    /// The one-pass accumulator agrees with the two-pass textbook formulas on errors with a
+    /// mean 1000 times their spread (where a sum of squares would lose six digits): to 1e-9
+    /// relative, far below the 1e-3″ the tables print.
+    #[test]
+    fn the_accumulator_keeps_two_pass_precision() {
+        let errs: Vec<f64> = (0..100_000)
+            .map(|k| 1e-3 + 1e-6 * ((k as f64 * 0.7).sin()))
+            .collect();
+        let mut acc = Accumulator::default();
+        for e in &errs {
+            acc.push(&Vector3::new(*e, -*e, 0.0), &Vector3::repeat(1.0));
+        }
+        let m = acc.finish().unwrap();
+        let n = errs.len() as f64;
+        let mean = errs.iter().sum::<f64>() / n;
+        let std = (errs.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let rms = (errs.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+        assert!(
+            (m.axes[0].std - std).abs() < 1e-9 * std,
+            "{} vs {std}",
+            m.axes[0].std
+        );
+        assert!((m.axes[1].std - std).abs() < 1e-9 * std);
+        assert!((m.axes[0].mean - mean).abs() < 1e-12 * mean);
+        assert!((m.axes[0].rms - rms).abs() < 1e-12 * rms);
+        assert_eq!(m.axes[2].std, 0.0);
+        assert_eq!(m.within_one_sigma, [1.0, 1.0, 1.0]);
+        assert!(Accumulator::default().finish().is_none());
     }
 }

@@ -273,16 +273,31 @@ fn fail_policy_stops_at_the_first_bad_record() {
     assert!(!o.status.success());
     assert!(stderr.contains(&want), "{stderr}");
     assert!(!bad.path().join("off/product.csv").exists());
+    // The failure is recorded as the launcher records one: not complete, and why.
+    let failure: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(bad.path().join("off/summary.json.partial")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(failure["complete"], false, "{failure}");
+    assert!(
+        failure["cause"].as_str().unwrap().contains(&want),
+        "{failure}"
+    );
+    assert!(!bad.path().join("off/summary.json").exists());
 
+    // With recovery on, the bad record fails the run the same way twice: it is the data's
+    // failure, not the process's, and it is not retried again.
     let o = launched(
         &launch,
         &bad.path().join("on"),
-        &["--on-bad-record", "fail"],
+        &["--on-bad-record", "fail", "--restart", "on-failure"],
     );
     let stderr = String::from_utf8_lossy(&o.stderr);
+    let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(!o.status.success());
     assert!(stderr.contains(&want), "{stderr}");
     assert!(stderr.contains("gyro-replay"), "{stderr}");
+    assert_eq!(stdout.matches("recovering (restart").count(), 1, "{stdout}");
 }
 
 #[test]

@@ -14,6 +14,7 @@
 //! - [`product_files`]: the product CSV and AEM writer the product node and the offline run share.
 //! - [`run_outputs`]: files written as `*.partial` and renamed into place when the run
 //!   completed; a failed run's `summary.json.partial`.
+//! - [`run_summary`]: `summary.json` accumulated row by row as the product is written.
 //! - [`one_process`]: all of the above composed in stream order, with the run summary.
 //! - [`latency`]: gyro → product latency from the nodes' wall-clock logs.
 //! - [`supervision`]: the launcher's reading of the nodes' health reports: which node is
@@ -27,5 +28,6 @@ pub mod one_process;
 pub mod product_assembly;
 pub mod product_files;
 pub mod run_outputs;
+pub mod run_summary;
 pub mod splice_engine;
 pub mod supervision;

@@ -16,7 +16,6 @@ use crate::formats::sensor_input::gyro_epoch;
 use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry_files};
 use crate::formats::validation::{FilesOwned, InputOptions, InputReport};
 use crate::launch::{Launch, Source};
-use crate::metrics::{Metrics, in_gaps, metrics};
 use crate::nodes::filter_node::{Counters, FilterNode};
 use crate::nodes::gap_detector::GapDetector;
 use crate::nodes::message_conversions::splice_to_chunks;
@@ -24,6 +23,7 @@ use crate::nodes::message_conversions::{
     gyro_from_wire, gyro_to_wire, star_from_wire, star_to_wire,
 };
 use crate::nodes::product_assembly::{GapSummary, ProductAssembler, SegmentBuilder};
+use crate::nodes::run_summary::{GapBounds, SourceFacts, SummaryBuilder};
 use crate::nodes::splice_engine::{Served, SpliceEngine};
 use crate::offline::GapSettings;
 use crate::offline::{DetectedGap, SpliceSettings};
@@ -31,7 +31,6 @@ use crate::offline::{ProductRow, Source as RowSource};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::{SimData, Simulation};
 use crate::time::calendar::epoch_label;
-use crate::units::ARCSEC;
 use padstream_messages::wire::gap_kind;
 
 /// Why a run failed.
@@ -272,28 +271,13 @@ pub fn ekf_rows(estimates: &[Estimate]) -> Vec<ProductRow> {
         .collect()
 }
 
-fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
-    match m {
-        None => serde_json::Value::Null,
-        Some(m) => {
-            let sd = m.std_arcsec();
-            json!({
-                "samples": m.samples,
-                "std_arcsec": {"roll": sd[0], "pitch": sd[1], "yaw": sd[2]},
-                "pointing_arcsec": m.pointing_arcsec(),
-                "rms_arcsec": m.axes.map(|a| a.rms / ARCSEC),
-                "within_one_sigma": m.within_one_sigma,
-            })
-        }
-    }
-}
-
 /// Commits a completed run in `out` ([`crate::nodes::run_outputs::commit`]): its `*.partial`
-/// product files renamed into place, then `summary.json` (`"complete": true`): the run, its inputs, the product rows by source, the nodes'
-/// counters (`nodes`, by node name), every gap (`gaps`: cause, start, end, method,
-/// consistency, rows, latencies, and with truth the gap-only metrics of the EKF and of the
-/// product) and, when the source has truth, the metrics over the whole run and over the
-/// starless samples. The offline run and the launcher write the same summary.
+/// product files renamed into place, then `summary.json` (`"complete": true`), accumulated
+/// over the rows by [`SummaryBuilder`] exactly as the product node does while it writes: the
+/// run, its inputs, the product rows by source, the nodes' counters (`nodes`, by node name),
+/// every gap (`gaps`: cause, start, end, method, consistency, rows, latencies, and with truth
+/// the gap-only metrics of the EKF and of the product) and, when the source has truth, the
+/// metrics over the whole run and over the starless samples.
 pub fn write_summary(
     out: &Path,
     launch: &Launch,
@@ -303,51 +287,27 @@ pub fn write_summary(
     gaps: &[GapSummary],
     counts: &RunCounts,
 ) -> Result<PathBuf, RunError> {
-    let truth = (!data.truth.is_empty()).then_some(&data.truth);
-    let product: Vec<Estimate> = rows.iter().map(|r| r.estimate).collect();
-    let whole = truth.and_then(|t| metrics(&product, t, |_| true));
-    let starless = truth.and_then(|t| metrics(&product, t, |x| in_gaps(&data.starless, x)));
-    let gap_list: Vec<serde_json::Value> = gaps
+    let mut builder = SummaryBuilder::new(SourceFacts::of(data, counts.inputs.clone()));
+    let ns = |s: f64| crate::time::MissionTime((s * 1e9).round() as i64);
+    let bounds: Vec<GapBounds> = gaps
         .iter()
-        .map(|g| {
-            let mut v = serde_json::to_value(g).unwrap_or_default();
-            if let Some(t) = truth {
-                let (a, b) = (
-                    crate::time::MissionTime((g.start_s * 1e9).round() as i64),
-                    crate::time::MissionTime((g.end_s * 1e9).round() as i64),
-                );
-                let inside = |x: crate::time::MissionTime| a < x && x < b;
-                v["metrics"] = json!({
-                    "ekf": metrics_json(&metrics(ekf, t, inside)),
-                    "product": metrics_json(&metrics(&product, t, inside)),
-                });
-            }
-            v
-        })
+        .map(|g| (g.id, ns(g.start_s), Some(ns(g.end_s))))
         .collect();
-    let count = |f: fn(&RowSource) -> bool| rows.iter().filter(|r| f(&r.source)).count();
-    let summary = json!({
-        "complete": true,
-        "launch": launch.name,
-        "launch_file": launch.file.display().to_string(),
-        "filter": format!("ekf{}", launch.states),
-        "splice": launch.splices().then(|| launch.splice.splice.method.to_string()),
-        "gyro_samples": data.gyro.len(),
-        "star_frames": data.stars.len(),
-        "quest": data.quest,
-        "gyro_switches": data.gyro_switches,
-        "product_rows": rows.len(),
-        "rows_by_source": {
-            "ekf": count(|s| *s == RowSource::Ekf),
-            "splice": count(|s| matches!(s, RowSource::Splice(_))),
-            "degraded": count(|s| *s == RowSource::Degraded),
-        },
-        "gaps": gap_list,
-        "inputs": counts.inputs,
-        "nodes": counts.nodes,
-        "supervision": counts.supervision,
-        "metrics": {"whole": metrics_json(&whole), "starless": metrics_json(&starless)},
-    });
+    // The filter's estimate of each row's epoch (one per gyro epoch, like the rows).
+    let mut k = 0;
+    for row in rows {
+        while k + 1 < ekf.len() && ekf[k].time < row.estimate.time {
+            k += 1;
+        }
+        let e = ekf.get(k).filter(|e| e.time == row.estimate.time);
+        builder.on_row(row, e.unwrap_or(&row.estimate), &bounds);
+    }
+    let summary = builder.finish(
+        launch,
+        gaps,
+        counts.nodes.clone(),
+        counts.supervision.clone(),
+    );
     crate::nodes::run_outputs::commit(out, &summary).map_err(|e| match e {
         crate::nodes::run_outputs::OutputError::Io { path, source } => {
             RunError::Summary { path, source }

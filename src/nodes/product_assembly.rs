@@ -182,6 +182,10 @@ impl GapState {
     }
 }
 
+/// A gap's bounds as known when rows are released: `(id, start, end)`; rows strictly between
+/// are the gap's (an end not yet known counts as open).
+pub type GapBounds = (u64, MissionTime, Option<MissionTime>);
+
 /// The assembler. Feed it estimates, gap events, the gap detector's watermarks and splice
 /// outcomes in any interleaving; it emits the rows that are final.
 #[derive(Debug, Clone)]
@@ -310,6 +314,25 @@ impl ProductAssembler {
 
     /// Appends the rows that are final to `out`.
     pub fn drain(&mut self, out: &mut Vec<ProductRow>) {
+        self.drain_with_ekf(out, &mut |_| {});
+    }
+
+    /// The gaps known, as `(id, start, end)` (the end from the splice if the close event is
+    /// still on its way): what the summary needs to place a released row.
+    pub fn gap_bounds(&self) -> Vec<GapBounds> {
+        self.done
+            .iter()
+            .chain(&self.gaps)
+            .map(|g| {
+                let end = g.end.or(g.outcome.as_ref().map(|o| o.gap.end));
+                (g.id, g.start, end)
+            })
+            .collect()
+    }
+
+    /// [`Self::drain`], handing `ekf` the filter's estimate of each row released, in order
+    /// (the row may be a splice's): the summary compares the two inside gaps.
+    pub fn drain_with_ekf(&mut self, out: &mut Vec<ProductRow>, ekf: &mut dyn FnMut(&Estimate)) {
         let latest = self.latest.map_or(i64::MIN, MissionTime::ns);
         for g in self.gaps.iter_mut().filter(|g| !g.resolved()) {
             if let Some(end) = g.end
@@ -359,6 +382,7 @@ impl ProductAssembler {
                 }
             }
             out.push(row);
+            ekf(&e);
             self.held.pop_front();
         }
         // Gaps behind the written rows are finished: the per-row scan stays short.

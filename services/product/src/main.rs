@@ -10,10 +10,11 @@ use std::collections::HashMap;
 
 use anyhow::Context;
 use padstream::nodes::message_conversions::estimate_from_wire;
-use padstream::nodes::one_process::source_epoch;
+use padstream::nodes::one_process::{load_source_reported, source_epoch};
 use padstream::nodes::product_assembly::{ProductAssembler, SegmentBuilder};
 use padstream::nodes::product_files::ProductFiles;
 use padstream::nodes::run_outputs::GAPS_FILE;
+use padstream::nodes::run_summary::{SourceFacts, SummaryBuilder};
 use padstream::offline::ProductRow;
 use padstream::time::MissionTime;
 use padstream_bus::args::NodeArgs;
@@ -64,6 +65,17 @@ fn main() -> anyhow::Result<()> {
     }
     rx.wait_for_publishers(1, timeout)?;
     end.wait_for_publishers(1, timeout)?;
+    // What the summary needs of the source (truth, starless intervals, counts), kept as the
+    // rows are written: nobody reads the product back. The replays logged the files'
+    // rejections; here they are only counted.
+    let mut quiet = launch.clone();
+    quiet.input.owned = padstream::formats::validation::FilesOwned::Nothing;
+    let facts = {
+        let (data, _, inputs) = load_source_reported(&quiet)?;
+        SourceFacts::of(&data, inputs)
+    };
+    let mut summary = SummaryBuilder::new(facts);
+    let mut ekf_rows: Vec<padstream::estimators::Estimate> = Vec::new();
     let c = launch.splice;
     let mut assembler = ProductAssembler::new(c.splice.post_margin_s + c.timeout_s);
     if sp.is_none() {
@@ -203,7 +215,14 @@ fn main() -> anyhow::Result<()> {
             assembler.finish();
         }
         rows.clear();
-        assembler.drain(&mut rows);
+        ekf_rows.clear();
+        assembler.drain_with_ekf(&mut rows, &mut |e| ekf_rows.push(*e));
+        if !rows.is_empty() {
+            let bounds = assembler.gap_bounds();
+            for (row, e) in rows.iter().zip(&ekf_rows) {
+                summary.on_row(row, e, &bounds);
+            }
+        }
         files.push(&rows)?;
         if let Some(t) = rows.last().map(|r| r.estimate.time.ns()) {
             progress.report(t);
@@ -226,8 +245,9 @@ fn main() -> anyhow::Result<()> {
     }
     drop(attached);
     counters.published = files.finish()? as u64;
+    let mut gaps = Vec::new();
     if sp.is_some() {
-        let mut gaps = assembler.summaries();
+        gaps = assembler.summaries();
         for g in &mut gaps {
             g.latency_wall_s = latency.get(&g.id).copied();
             tracing::info!(gap = g.id, cause = %g.cause, spliced = g.spliced_rows, degraded = g.degraded_rows, latency_wall_s = ?g.latency_wall_s, "gap in the product");
@@ -239,6 +259,14 @@ fn main() -> anyhow::Result<()> {
     if let Some(path) = &cli.node.latency_log {
         write_receipts(path, &receipts)?;
     }
+    // The launcher adds the nodes' counters and its supervision record, and commits it.
+    let summary = summary.finish(
+        &launch,
+        &gaps,
+        serde_json::Value::Null,
+        serde_json::Value::Null,
+    );
+    println!("{}", serde_json::json!({ "summary": summary }));
     println!("{}", counters.json_line("product"));
     Ok(())
 }

@@ -10,11 +10,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use padstream::formats::csv::read_csv;
 use padstream::launch::{Launch, NodeKind, Restart};
-use padstream::nodes::one_process::{load_source_reported, write_summary};
-use padstream::nodes::run_outputs::{GAPS_FILE, PRODUCT_FILE, partial, record_failure};
-use padstream::offline::ProductRow;
+use padstream::nodes::run_outputs::{commit, record_failure};
 use padstream_messages::topics::{
     RunPrefix, remove_run_resources, remove_stale_runs, run_shm_objects,
 };
@@ -170,12 +167,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let used = |recoveries: &[Recovery], name: &str| {
         recoveries.iter().filter(|r| r.node == name).count() as u32
     };
-    let can_recover = |recoveries: &[Recovery], name: &str| {
-        nodes.iter().any(|n| {
-            n.name == name
-                && n.restart == Restart::OnFailure
-                && used(recoveries, name) < n.max_restarts
-        })
+    // A failure that comes back the same way, from the same node, no further into the
+    // mission, is the data's (a bad input file), not the process's: it is not retried.
+    let can_recover = |recoveries: &[Recovery], name: &str, cause: &str, reached_s: f64| {
+        let repeated = recoveries
+            .last()
+            .is_some_and(|r| r.node == name && r.cause == cause && reached_s <= r.mission_time_s);
+        !repeated
+            && nodes.iter().any(|n| {
+                n.name == name
+                    && n.restart == Restart::OnFailure
+                    && used(recoveries, name) < n.max_restarts
+            })
+    };
+    let reached_s = |done: &std::sync::atomic::AtomicI64| {
+        done.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9
     };
     // Each attempt runs on a bus prefix of its own: nothing of a failed attempt (a dead
     // node's ports, a message in a queue) can reach the next.
@@ -184,7 +190,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let prefix = RunPrefix::new(&format!("r{}x{nanos:09}{attempt}", std::process::id()))?;
         prefixes.push(prefix.clone());
         done_ns.store(0, std::sync::atomic::Ordering::Relaxed);
-        let recoverable = |name: &str| can_recover(&recoveries, name);
+        let recoverable =
+            |name: &str, cause: &str| can_recover(&recoveries, name, cause, reached_s(&done_ns));
         let spec = supervise::Attempt {
             launch_file: &args.launch,
             nodes: &nodes,
@@ -235,7 +242,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         match end {
             supervise::AttemptEnd::Failed { node, cause, .. }
-                if can_recover(&recoveries, &node) =>
+                if can_recover(&recoveries, &node, &cause, reached_s(&done_ns)) =>
             {
                 let spec = nodes.iter().find(|n| n.name == node);
                 let delay = spec.map_or(0.0, |n| n.restart_delay);
@@ -338,39 +345,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             span / wall
         );
     }
-    // The run summary: every node's counters and, with truth, the metrics.
-    let out = out_dir.clone();
+    // The run summary, accumulated by the product node as it wrote; here the nodes' counters
+    // and the supervision record go in, and the run is committed.
     let node_counters: serde_json::Map<String, serde_json::Value> = outcomes
         .iter()
         .map(|o| (o.name.clone(), o.counters.clone().unwrap_or_default()))
         .collect();
-    let rows = read_csv::<ProductRow>(&partial(&out, PRODUCT_FILE))?.records;
-    // The replays logged their files' rejections; here they are only summed up.
-    let mut quiet = launch.clone();
-    quiet.input.owned = padstream::formats::validation::FilesOwned::Nothing;
-    let (data, _, inputs) = load_source_reported(&quiet)?;
-    for report in inputs.iter().filter(|r| r.rejected > 0) {
-        tracing::warn!("{report} (listed in summary.json)");
-    }
-    // The EKF's own rows for the gap-only comparison: the ekf node computes exactly these.
-    let (ekf, _) = padstream::nodes::one_process::run_filter(&launch, &data)?;
-    let gaps_path = partial(&out, GAPS_FILE);
-    let gaps: Vec<padstream::nodes::product_assembly::GapSummary> = if launch.splices() {
-        let text = std::fs::read_to_string(&gaps_path)
-            .with_context(|| format!("reading {}", gaps_path.display()))?;
-        serde_json::from_str(&text).with_context(|| format!("parsing {}", gaps_path.display()))?
-    } else {
-        Vec::new()
+    let Some(mut summary) = outcomes.iter().find_map(|o| o.summary.clone()) else {
+        bail!("the product node ended without its summary line: the run is not committed");
     };
-    let counts = padstream::nodes::one_process::RunCounts {
-        nodes: node_counters.into(),
-        inputs,
-        supervision,
-    };
-    let summary = write_summary(&out, &launch, &data, &ekf, &rows, &gaps, &counts)?;
-    tracing::info!(summary = %summary.display(), "run summary written");
+    summary["nodes"] = node_counters.into();
+    summary["supervision"] = supervision;
+    let path = commit(&out_dir, &summary)?;
+    tracing::info!(summary = %path.display(), "run summary written");
     if args.latency {
-        report_latency(&latency_dir, &out, &nodes_of(&launch))?;
+        report_latency(&latency_dir, &out_dir, &nodes_of(&launch))?;
     }
     if lost_messages > 0 {
         bail!("{lost_messages} message(s) were dropped or rejected");

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use padstream::launch::Launch;
 use padstream::nodes::one_process::run_offline;
+use padstream::nodes::run_outputs::record_failure;
 
 /// Arguments of `padstream run`.
 #[derive(Debug, clap::Args)]
@@ -24,7 +25,21 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut launch = Launch::from_file(&args.launch)?;
     launch.input = args.input.apply(launch.input).map_err(anyhow::Error::msg)?;
-    let out = run_offline(&launch, args.out.as_deref())?;
+    let out = match run_offline(&launch, args.out.as_deref()) {
+        Ok(out) => out,
+        Err(e) => {
+            // Like a failed launch: the previous product stays, and the failure says why.
+            let dir = args.out.clone().unwrap_or_else(|| launch.out.clone());
+            let details = serde_json::json!({
+                "launch": launch.name,
+                "launch_file": launch.file.display().to_string(),
+                "offline": true,
+            });
+            let path = record_failure(&dir, &e.to_string(), details)?;
+            tracing::warn!(summary = %path.display(), "the offline run did not complete; the previous product, if any, is untouched");
+            return Err(e.into());
+        }
+    };
     tracing::info!(
         launch = %launch.name,
         rows = out.rows,

@@ -27,6 +27,8 @@ pub struct NodeOutcome {
     pub code: Option<i32>,
     /// Its counters line, if it printed one.
     pub counters: Option<serde_json::Value>,
+    /// The run summary it accumulated (the product node's `{"summary": …}` line).
+    pub summary: Option<serde_json::Value>,
 }
 
 /// An optional node the run went on without.
@@ -82,9 +84,9 @@ pub struct Attempt<'a> {
     pub stall_timeout: Duration,
     /// What a stopped node gets to drain and flush.
     pub grace: Duration,
-    /// Whether a failure of this node will be recovered (then the attempt's nodes are
-    /// killed at once: their outputs are recomputed).
-    pub recoverable: &'a dyn Fn(&str) -> bool,
+    /// Whether a failure of this node, for this cause, will be recovered (then the
+    /// attempt's nodes are killed at once: their outputs are recomputed).
+    pub recoverable: &'a dyn Fn(&str, &str) -> bool,
     /// The product's progress (mission ns written), updated from its stdout.
     pub done_ns: Arc<AtomicI64>,
     /// When the launch started.
@@ -143,11 +145,14 @@ pub fn locate_all(nodes: &[NodeSpec]) -> anyhow::Result<()> {
         .try_for_each(|n| locate(binary(n.kind)).map(|_| ()))
 }
 
+/// What a node's stdout ended with: its counters line and, from the product, the summary.
+type Lines = (Option<serde_json::Value>, Option<serde_json::Value>);
+
 /// A node being supervised.
 struct Running {
     spec: NodeSpec,
     child: tokio::process::Child,
-    reader: tokio::task::JoinHandle<Option<serde_json::Value>>,
+    reader: tokio::task::JoinHandle<Lines>,
     /// Exit code once it ended (`Some(None)`: by a signal).
     exit: Option<Option<i32>>,
 }
@@ -206,8 +211,10 @@ impl Attempt<'_> {
             let stdout = child.stdout.take();
             let (done_ns, health) = (self.done_ns.clone(), health_tx.clone());
             let reader = tokio::spawn(async move {
-                let mut counters = None;
-                let out = stdout?;
+                let (mut counters, mut summary) = (None, None);
+                let Some(out) = stdout else {
+                    return (None, None);
+                };
                 let mut lines = tokio::io::BufReader::new(out).lines();
                 while let Ok(Some(line)) = lines.next_line().await {
                     if let Some(r) = HealthReport::from_line(&line) {
@@ -221,9 +228,11 @@ impl Attempt<'_> {
                         done_ns.store(t, Ordering::Relaxed);
                     } else if v.get("node").is_some() {
                         counters = Some(v);
+                    } else if let Some(s) = v.get("summary") {
+                        summary = Some(s.clone());
                     }
                 }
-                counters
+                (counters, summary)
             });
             running.push(Running {
                 spec: node.clone(),
@@ -314,7 +323,7 @@ impl Attempt<'_> {
         let Some((node, cause)) = failure else {
             return Ok(AttemptEnd::Finished(collect(running).await));
         };
-        if (self.recoverable)(&node) {
+        if (self.recoverable)(&node, &cause) {
             tracing::warn!("{cause}; recovering the run");
             kill_nodes(&mut running).await;
         } else {
@@ -347,11 +356,12 @@ impl Attempt<'_> {
 async fn collect(running: Vec<Running>) -> Vec<NodeOutcome> {
     let mut outcomes = Vec::new();
     for r in running {
-        let counters = r.reader.await.ok().flatten();
+        let (counters, summary) = r.reader.await.unwrap_or_default();
         outcomes.push(NodeOutcome {
             name: r.spec.name,
             code: r.exit.flatten(),
             counters,
+            summary,
         });
     }
     outcomes

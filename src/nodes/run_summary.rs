@@ -1,0 +1,210 @@
+//! A run's `summary.json`, accumulated row by row as the product is written: the product
+//! node keeps it in constant memory beside its files, so that nobody reads the product back
+//! (the launcher used to, 839 MB and 12–31 s for one simulated day), and the offline run feeds
+//! it the same rows, so both write the same summary.
+//!
+//! What it needs of the source is kept in [`SourceFacts`]: counts, QUEST's and the gyro
+//! package's reports, the input files' reports, the starless intervals and the truth attitude
+//! (time and quaternion only: 40 bytes per epoch).
+
+use serde_json::json;
+
+use crate::attitude::{Quat, attitude_error};
+use crate::estimators::Estimate;
+use crate::formats::validation::InputReport;
+use crate::launch::Launch;
+use crate::metrics::{Accumulator, Metrics, in_gaps};
+pub use crate::nodes::product_assembly::GapBounds;
+use crate::nodes::product_assembly::GapSummary;
+use crate::offline::{ProductRow, Source as RowSource};
+use crate::sim::SimData;
+use crate::telemetry::StarlessInterval;
+use crate::time::MissionTime;
+use crate::units::ARCSEC;
+
+/// What the summary says of the run's source.
+#[derive(Debug, Clone)]
+pub struct SourceFacts {
+    /// Gyro samples in the source.
+    pub gyro_samples: usize,
+    /// Star frames in the source.
+    pub star_frames: usize,
+    /// QUEST's counts for a star-vector source.
+    pub quest: serde_json::Value,
+    /// The gyro package's changes of the gyros in use.
+    pub gyro_switches: serde_json::Value,
+    /// What reading each telemetry file found.
+    pub inputs: Vec<InputReport>,
+    /// The starless intervals the source declares (simulated or `starless.csv`).
+    pub starless: Vec<StarlessInterval>,
+    /// Truth attitude by epoch (empty without truth), time order.
+    pub truth: Vec<(MissionTime, Quat)>,
+}
+
+impl SourceFacts {
+    /// The facts of `data`, whose files' reading found `inputs`.
+    pub fn of(data: &SimData, inputs: Vec<InputReport>) -> SourceFacts {
+        SourceFacts {
+            gyro_samples: data.gyro.len(),
+            star_frames: data.stars.len(),
+            quest: serde_json::to_value(data.quest).unwrap_or_default(),
+            gyro_switches: serde_json::to_value(&data.gyro_switches).unwrap_or_default(),
+            inputs,
+            starless: data.starless.clone(),
+            truth: data.truth.iter().map(|t| (t.time, t.attitude)).collect(),
+        }
+    }
+}
+
+/// One gap's accumulators.
+#[derive(Debug, Clone, Default)]
+struct GapMetrics {
+    id: u64,
+    ekf: Accumulator,
+    product: Accumulator,
+}
+
+/// The summary being accumulated.
+#[derive(Debug, Clone)]
+pub struct SummaryBuilder {
+    facts: SourceFacts,
+    /// Index of the first truth epoch not before the last row.
+    cursor: usize,
+    rows: usize,
+    by_source: [usize; 3],
+    whole: Accumulator,
+    starless: Accumulator,
+    gaps: Vec<GapMetrics>,
+}
+
+impl SummaryBuilder {
+    /// A summary of a run of `facts`' source.
+    pub fn new(facts: SourceFacts) -> SummaryBuilder {
+        SummaryBuilder {
+            facts,
+            cursor: 0,
+            rows: 0,
+            by_source: [0; 3],
+            whole: Accumulator::default(),
+            starless: Accumulator::default(),
+            gaps: Vec::new(),
+        }
+    }
+
+    /// The next product row (time order), with the filter's estimate at the same epoch and
+    /// the gaps known so far.
+    pub fn on_row(&mut self, row: &ProductRow, ekf: &Estimate, gaps: &[GapBounds]) {
+        self.rows += 1;
+        self.by_source[match row.source {
+            RowSource::Ekf => 0,
+            RowSource::Splice(_) => 1,
+            RowSource::Degraded => 2,
+        }] += 1;
+        let t = row.estimate.time;
+        let truth = &self.facts.truth;
+        while self.cursor < truth.len() && truth[self.cursor].0 < t {
+            self.cursor += 1;
+        }
+        let Some(&(_, q_true)) = truth.get(self.cursor).filter(|(tt, _)| *tt == t) else {
+            return;
+        };
+        let err = attitude_error(&row.estimate.attitude, &q_true);
+        let sigma = row.estimate.attitude_sigma;
+        self.whole.push(&err, &sigma);
+        if in_gaps(&self.facts.starless, t) {
+            self.starless.push(&err, &sigma);
+        }
+        for &(id, start, end) in gaps {
+            if start < t && end.is_none_or(|e| t < e) {
+                let k = match self.gaps.iter().position(|g| g.id == id) {
+                    Some(k) => k,
+                    None => {
+                        self.gaps.push(GapMetrics {
+                            id,
+                            ..GapMetrics::default()
+                        });
+                        self.gaps.len() - 1
+                    }
+                };
+                let g = &mut self.gaps[k];
+                g.product.push(&err, &sigma);
+                g.ekf
+                    .push(&attitude_error(&ekf.attitude, &q_true), &ekf.attitude_sigma);
+            }
+        }
+    }
+
+    /// Rows seen.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// The summary (`"complete": true`) of `launch`, with `gaps` as the product assembled them
+    /// and the nodes' counters and the supervision record as given.
+    pub fn finish(
+        &self,
+        launch: &Launch,
+        gaps: &[GapSummary],
+        nodes: serde_json::Value,
+        supervision: serde_json::Value,
+    ) -> serde_json::Value {
+        let with_truth = !self.facts.truth.is_empty();
+        let gap_list: Vec<serde_json::Value> = gaps
+            .iter()
+            .map(|g| {
+                let mut v = serde_json::to_value(g).unwrap_or_default();
+                if with_truth {
+                    let m = self.gaps.iter().find(|m| m.id == g.id);
+                    v["metrics"] = json!({
+                        "ekf": metrics_json(&m.and_then(|m| m.ekf.finish())),
+                        "product": metrics_json(&m.and_then(|m| m.product.finish())),
+                    });
+                }
+                v
+            })
+            .collect();
+        let f = &self.facts;
+        json!({
+            "complete": true,
+            "launch": launch.name,
+            "launch_file": launch.file.display().to_string(),
+            "filter": format!("ekf{}", launch.states),
+            "splice": launch.splices().then(|| launch.splice.splice.method.to_string()),
+            "gyro_samples": f.gyro_samples,
+            "star_frames": f.star_frames,
+            "quest": f.quest,
+            "gyro_switches": f.gyro_switches,
+            "product_rows": self.rows,
+            "rows_by_source": {
+                "ekf": self.by_source[0],
+                "splice": self.by_source[1],
+                "degraded": self.by_source[2],
+            },
+            "gaps": gap_list,
+            "inputs": f.inputs,
+            "nodes": nodes,
+            "supervision": supervision,
+            "metrics": {
+                "whole": metrics_json(&self.whole.finish()),
+                "starless": metrics_json(&self.starless.finish()),
+            },
+        })
+    }
+}
+
+/// A metrics object of the summary (arcseconds), or null.
+fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
+    match m {
+        None => serde_json::Value::Null,
+        Some(m) => {
+            let sd = m.std_arcsec();
+            json!({
+                "samples": m.samples,
+                "std_arcsec": {"roll": sd[0], "pitch": sd[1], "yaw": sd[2]},
+                "pointing_arcsec": m.pointing_arcsec(),
+                "rms_arcsec": m.axes.map(|a| a.rms / ARCSEC),
+                "within_one_sigma": m.within_one_sigma,
+            })
+        }
+    }
+}
