@@ -168,12 +168,20 @@ fn bad_launch_files_are_named() {
         "{e}"
     );
     let missing = tmp.path().join("missing.toml");
+    // `out` is relative to the working directory: a temporary one keeps the failure's
+    // summary.json.partial out of the repository.
+    let out = tmp.path().join("o");
     std::fs::write(
         &missing,
-        "name = \"m\"\nspeed = \"max\"\nout = \"o\"\n[source]\nscenario = \"nope.toml\"\n",
+        format!(
+            "name = \"m\"\nspeed = \"max\"\nout = \"{}\"\n[source]\nscenario = \"nope.toml\"\n",
+            out.display()
+        ),
     )
     .unwrap();
     let o = padstream(&["run", "--offline", missing.to_str().unwrap()]);
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("nope.toml: cannot read scenario"), "{e}");
+    let failure = std::fs::read_to_string(out.join("summary.json.partial")).unwrap();
+    assert!(failure.contains("\"complete\": false"), "{failure}");
 }

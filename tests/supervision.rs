@@ -118,7 +118,7 @@ impl Launched {
     fn recovered(&self) -> usize {
         let out = self.stdout.lock().unwrap();
         out.iter()
-            .filter(|l| l.starts_with("recovered: the product is back at"))
+            .filter(|l| l.starts_with("recovered: the pipeline is back at"))
             .count()
     }
 

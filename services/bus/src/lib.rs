@@ -643,6 +643,38 @@ mod tests {
         remove_shm(&p);
     }
 
+    /// A send that waits longer than its patience on a subscriber that takes nothing gives up,
+    /// and its error names that subscriber's node.
+    #[test]
+    fn a_blocked_send_names_the_stuck_consumer() {
+        let p = prefix("stuck");
+        let producer = Bus::join(&p, "producer")
+            .unwrap()
+            .supervised(Health::idle(), Duration::from_millis(200));
+        let tx = producer.sender::<GyroSample>(Topic::Gyro, 4).unwrap();
+        let consumer = Bus::join(&p, "slow-consumer").unwrap();
+        let rx = consumer.receiver::<GyroSample>(Topic::Gyro, 4).unwrap();
+        rx.wait_for_publishers(1, Duration::from_secs(10)).unwrap();
+        tx.wait_for_subscribers(1, Duration::from_secs(10)).unwrap();
+        let sample = |seq| GyroSample {
+            seq,
+            interval_ns: 1,
+            ..GyroSample::default()
+        };
+        for seq in 0..4 {
+            tx.send(sample(seq)).unwrap();
+        }
+        let started = Instant::now();
+        let e = tx.send(sample(4)).unwrap_err().to_string();
+        assert!(
+            started.elapsed() >= Duration::from_millis(200),
+            "gave up early"
+        );
+        assert!(e.contains("subscriber `slow-consumer` took nothing"), "{e}");
+        drop((tx, rx, producer, consumer));
+        remove_shm(&p);
+    }
+
     /// Two runs with different prefixes on the same topic do not see each other.
     #[test]
     fn runs_are_isolated_by_prefix() {

@@ -42,6 +42,18 @@ fn main() -> anyhow::Result<()> {
     let (launch, bus) = cli.node.start("product").map_err(anyhow::Error::msg)?;
     let stop = padstream_bus::args::stop_requested().map_err(anyhow::Error::msg)?;
     let timeout = cli.node.timeout();
+    // What the summary needs of the source (truth, starless intervals, counts), kept as the
+    // rows are written: nobody reads the product back. Loaded before subscribing, so that
+    // no producer waits on it meanwhile; the replays logged the files' rejections, here they
+    // are only counted.
+    let mut quiet = launch.clone();
+    quiet.input.owned = padstream::formats::validation::FilesOwned::Nothing;
+    bus.health().busy(true);
+    let facts = {
+        let (data, _, inputs) = load_source_reported(&quiet)?;
+        SourceFacts::of(&data, inputs)
+    };
+    bus.health().busy(false);
     let rx = bus.receiver::<wire::AttitudeEstimate>(Topic::AttitudeEkf, qos::ATTITUDE_BUFFER)?;
     let end =
         bus.receiver::<wire::EndOfStream>(Topic::End(Stream::AttitudeEkf), qos::EVENT_BUFFER)?;
@@ -65,15 +77,6 @@ fn main() -> anyhow::Result<()> {
     }
     rx.wait_for_publishers(1, timeout)?;
     end.wait_for_publishers(1, timeout)?;
-    // What the summary needs of the source (truth, starless intervals, counts), kept as the
-    // rows are written: nobody reads the product back. The replays logged the files'
-    // rejections; here they are only counted.
-    let mut quiet = launch.clone();
-    quiet.input.owned = padstream::formats::validation::FilesOwned::Nothing;
-    let facts = {
-        let (data, _, inputs) = load_source_reported(&quiet)?;
-        SourceFacts::of(&data, inputs)
-    };
     let mut summary = SummaryBuilder::new(facts);
     let mut ekf_rows: Vec<padstream::estimators::Estimate> = Vec::new();
     let c = launch.splice;

@@ -85,11 +85,14 @@ struct Recovery {
     cause: String,
     /// The attempt that failed (from 1).
     attempt: u32,
-    /// Mission time the product had reached, s.
+    /// Mission time the product had written, s.
     mission_time_s: f64,
+    /// Mission time of the latest estimate the product had taken, s: how far the pipeline
+    /// had got.
+    pipeline_time_s: f64,
     /// Wall seconds since the launch, at the failure.
     wall_time_s: f64,
-    /// Wall seconds from the failure until the next attempt's product was back where it was.
+    /// Wall seconds from the failure until the next attempt's pipeline was back where it was.
     recovered_after_s: Option<f64>,
     /// How it resumed.
     resumed: String,
@@ -151,6 +154,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let stall_timeout = std::time::Duration::from_secs_f64(launch.supervision.stall_timeout_s);
     let bar = progress_bar(mission);
     let done_ns = std::sync::Arc::new(std::sync::atomic::AtomicI64::new(0));
+    let input_ns = std::sync::Arc::new(std::sync::atomic::AtomicI64::new(0));
     let mut common_args = args.input.to_args();
     if let Some(s) = &args.speed {
         common_args.extend(["--speed".to_string(), s.clone()]);
@@ -190,6 +194,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let prefix = RunPrefix::new(&format!("r{}x{nanos:09}{attempt}", std::process::id()))?;
         prefixes.push(prefix.clone());
         done_ns.store(0, std::sync::atomic::Ordering::Relaxed);
+        input_ns.store(0, std::sync::atomic::Ordering::Relaxed);
         let recoverable =
             |name: &str, cause: &str| can_recover(&recoveries, name, cause, reached_s(&done_ns));
         let spec = supervise::Attempt {
@@ -203,10 +208,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             grace,
             recoverable: &recoverable,
             done_ns: done_ns.clone(),
+            input_ns: input_ns.clone(),
             launched: started,
             created_unix_s,
         };
-        let last = recoveries.last().map(|r| r.mission_time_s);
+        let last = recoveries.last().map(|r| r.pipeline_time_s);
         let failed_at = recoveries.last().map_or(0.0, |r| r.wall_time_s);
         let watched = runtime.block_on(async {
             let run = spec.run(&mut lost);
@@ -218,11 +224,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     _ = tokio::time::sleep(std::time::Duration::from_millis(50)) => {
                         let t = done_ns.load(std::sync::atomic::Ordering::Relaxed);
                         update_bar(&bar, &mission, t, clock_start);
-                        if back.is_none() && let Some(m) = last.filter(|m| t as f64 * 1e-9 >= *m) {
+                        let input = reached_s(&input_ns);
+                        if back.is_none() && let Some(m) = last.filter(|m| input >= *m) {
                             let at = std::time::Instant::now();
                             back = Some(at);
                             println!(
-                                "recovered: the product is back at {m:.0} s of mission time, \
+                                "recovered: the pipeline is back at {m:.0} s of mission time, \
                                  {:.1} s after the failure",
                                 at.duration_since(started).as_secs_f64() - failed_at
                             );
@@ -257,6 +264,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     cause,
                     attempt,
                     mission_time_s: reached,
+                    pipeline_time_s: reached_s(&input_ns),
                     wall_time_s: started.elapsed().as_secs_f64(),
                     recovered_after_s: None,
                     resumed: "every node restarted on a new bus prefix; the replays resent \

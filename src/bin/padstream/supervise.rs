@@ -89,6 +89,9 @@ pub struct Attempt<'a> {
     pub recoverable: &'a dyn Fn(&str, &str) -> bool,
     /// The product's progress (mission ns written), updated from its stdout.
     pub done_ns: Arc<AtomicI64>,
+    /// The product's input progress (mission ns of the latest estimate it took), from its
+    /// health reports: unlike the rows written, it does not wait inside a gap for the splice.
+    pub input_ns: Arc<AtomicI64>,
     /// When the launch started.
     pub launched: Instant,
     /// When the launch started, s since the UNIX epoch: the product's creation date.
@@ -210,6 +213,7 @@ impl Attempt<'_> {
             // counters line.
             let stdout = child.stdout.take();
             let (done_ns, health) = (self.done_ns.clone(), health_tx.clone());
+            let input_ns = (node.kind == NodeKind::Product).then(|| self.input_ns.clone());
             let reader = tokio::spawn(async move {
                 let (mut counters, mut summary) = (None, None);
                 let Some(out) = stdout else {
@@ -218,6 +222,9 @@ impl Attempt<'_> {
                 let mut lines = tokio::io::BufReader::new(out).lines();
                 while let Ok(Some(line)) = lines.next_line().await {
                     if let Some(r) = HealthReport::from_line(&line) {
+                        if let (Some(input), Some(t)) = (&input_ns, r.progress_ns) {
+                            input.store(t, Ordering::Relaxed);
+                        }
                         let _ = health.send((index, r, Instant::now()));
                         continue;
                     }
