@@ -436,6 +436,12 @@ fn a_lost_optional_recorder_leaves_an_incomplete_recording_and_a_complete_run() 
     let pid = run.child.id();
     let (status, stdout, stderr) = run.finish();
     assert!(status.success(), "{stdout}\n{stderr}");
+    // A log read through a pipe has no colour codes and no iceoryx2 config warning.
+    assert!(
+        !stderr.contains('\u{1b}'),
+        "ANSI codes in a piped log:\n{stderr}"
+    );
+    assert!(!stderr.contains("No config file was loaded"), "{stderr}");
     let (got_csv, got_aem) = product_files(&out);
     assert!(
         got_csv == csv && got_aem == aem,

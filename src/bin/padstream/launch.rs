@@ -222,7 +222,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 tokio::select! {
                     end = &mut run => break end.map(|e| (e, back)),
                     _ = tokio::time::sleep(std::time::Duration::from_millis(50)) => {
-                        let t = done_ns.load(std::sync::atomic::Ordering::Relaxed);
+                        // The bar follows the pipeline (the product's input), which does not
+                        // stop inside a gap while the rows wait for the splice.
+                        let t = done_ns
+                            .load(std::sync::atomic::Ordering::Relaxed)
+                            .max(input_ns.load(std::sync::atomic::Ordering::Relaxed));
                         update_bar(&bar, &mission, t, clock_start);
                         let input = reached_s(&input_ns);
                         if back.is_none() && let Some(m) = last.filter(|m| input >= *m) {
@@ -409,7 +413,7 @@ fn progress_bar(mission: Option<(i64, i64)>) -> indicatif::ProgressBar {
     use indicatif::{ProgressBar, ProgressStyle};
     match mission {
         Some((t0, t1)) => ProgressBar::new(((t1 - t0) / 1_000_000_000).max(1) as u64).with_style(
-            ProgressStyle::with_template("{spinner} mission {pos}/{len} s {bar:40} {msg} ({eta})")
+            ProgressStyle::with_template("{spinner} mission {pos}/{len} s {bar:40} {msg}")
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),
         ),
         None => ProgressBar::new_spinner().with_style(
@@ -431,7 +435,14 @@ fn update_bar(
     // Zero before a paced run's common start (`elapsed` saturates).
     let wall = started.elapsed().as_secs_f64();
     if wall > 0.0 && done > 0.0 {
-        bar.set_message(format!("{:.1}× real time", done / wall));
+        let rate = done / wall;
+        // The time left at the pace so far, mission time being the work: indicatif's own
+        // estimate, from the bar's recent steps, read about twice too long here.
+        let left = mission.map(|(t0, t1)| ((t1 - t0) as f64 * 1e-9 - done).max(0.0) / rate);
+        bar.set_message(match left {
+            Some(s) => format!("{rate:.1}× real time, {s:.0} s left"),
+            None => format!("{rate:.1}× real time"),
+        });
     }
 }
 
