@@ -149,8 +149,13 @@ impl Health {
         let publisher = health_publisher(prefix, name)
             .inspect_err(|e| tracing::warn!("health is not published on the bus: {e}"))
             .ok();
+        use std::io::Write as _;
         for seq in 0u64.. {
-            println!("{}", self.line(name, seq));
+            // A closed stdout means the launcher is gone (and so, soon, is this process): the
+            // beat stops instead of panicking.
+            if writeln!(std::io::stdout().lock(), "{}", self.line(name, seq)).is_err() {
+                return;
+            }
             if let Some((_, p)) = &publisher {
                 let _ = p.send_copy(self.message(name, seq));
             }
