@@ -346,6 +346,7 @@ pub fn split_sections<'a>(
         ));
     }
     let mut meta = Vec::new();
+    let mut declared: Vec<(String, String, usize)> = Vec::new();
     let mut columns = None;
     for l in lines.by_ref() {
         let Some(text) = l.text else {
@@ -353,7 +354,20 @@ pub fn split_sections<'a>(
         };
         if let Some(h) = text.strip_prefix('#') {
             if let Some((k, v)) = h.split_once('=') {
-                meta.push((k.trim().to_string(), v.trim().to_string()));
+                let (k, v) = (k.trim(), v.trim());
+                // Which of two values to believe is not ours to guess: the file is refused.
+                if let Some((_, first, at)) = declared.iter().find(|(key, _, _)| key == k)
+                    && first != v
+                {
+                    return Err(err(
+                        l.line,
+                        format!(
+                            "header `{k}` declared again as `{v}`; line {at} declared `{first}`"
+                        ),
+                    ));
+                }
+                declared.push((k.to_string(), v.to_string(), l.line));
+                meta.push((k.to_string(), v.to_string()));
             }
             continue;
         }
@@ -456,6 +470,12 @@ mod tests {
         let text = b"# fmt/1\n# a = b c\n# free comment\nt,x\n1,2\n\n# note\n3,4";
         let s = split_sections(text, "f.csv", "# fmt/1").unwrap();
         assert_eq!(s.meta("a"), Some("b c"));
+        // The same declaration twice, with the same value, is harmless.
+        let twice = b"# fmt/1\n# a = b\n# a = b\nt,x\n";
+        assert_eq!(
+            split_sections(twice, "f.csv", "# fmt/1").unwrap().meta("a"),
+            Some("b")
+        );
         assert_eq!(s.columns, "t,x");
         assert_eq!(s.columns_line, 4);
         assert_eq!(s.data.len(), 2);
@@ -478,6 +498,10 @@ mod tests {
             (b"t,x\n1,2\n", "f.csv:1: missing header: expected `# fmt/1`"),
             (b"# fmt/1\n# a = b\n", "missing header: no column line"),
             (b"\xff\xfe\n", "missing header"),
+            (
+                b"# fmt/1\n# time_system = TAI\n# epoch = 0\n# time_system = UTC\nt,x\n",
+                "f.csv:4: header `time_system` declared again as `UTC`; line 2 declared `TAI`",
+            ),
         ] {
             let e = split_sections(text, "f.csv", "# fmt/1")
                 .unwrap_err()
