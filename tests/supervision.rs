@@ -210,6 +210,19 @@ fn product_files(dir: &Path) -> (Vec<u8>, Vec<u8>) {
     (read("product.csv"), read("product.aem"))
 }
 
+/// Asserts that the run in `out` committed the fault-free product, byte for byte.
+fn assert_fault_free(out: &Path, csv: &[u8], aem: &[u8]) {
+    let (got_csv, got_aem) = product_files(out);
+    assert!(
+        got_csv == csv,
+        "product.csv differs from the fault-free run's"
+    );
+    assert!(
+        got_aem == aem,
+        "product.aem differs from the fault-free run's"
+    );
+}
+
 fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
@@ -275,15 +288,7 @@ fn every_node_kind_killed_once_recovers_byte_identical() {
     let pid = run.child.id();
     let (status, stdout, stderr) = run.finish();
     assert!(status.success(), "{stdout}\n{stderr}");
-    let (got_csv, got_aem) = product_files(&out);
-    assert!(
-        got_csv == csv,
-        "product.csv differs from the fault-free run's"
-    );
-    assert!(
-        got_aem == aem,
-        "product.aem differs from the fault-free run's"
-    );
+    assert_fault_free(&out, &csv, &aem);
     let s = summary(&out);
     let restarts = s["supervision"]["restarts"].as_array().unwrap();
     let mut killed: Vec<&str> = restarts
@@ -365,24 +370,22 @@ fn a_node_stopped_for_15_s_is_named_within_2_s_and_the_run_recovers() {
         run.signal("-STOP", kind, i + 1);
         stopped_at.push((kind, SystemTime::now()));
         std::thread::sleep(Duration::from_secs(15));
-        // The node was killed and replaced by then; a SIGCONT to nothing is harmless.
+        // The node was killed and replaced by then; a SIGCONT to nothing is harmless. Only
+        // this run's nodes are addressed.
+        let pid = run.child.id();
         let _ = Command::new("pkill")
-            .args(["-CONT", "-f", &format!("padstream-{kind} --launch")])
+            .args([
+                "-CONT",
+                "-f",
+                &format!("padstream-{kind} --launch \\S+ --prefix r{pid}x"),
+            ])
             .status();
         run.wait_for_recoveries(i + 1);
     }
     let pid = run.child.id();
     let (status, stdout, stderr) = run.finish();
     assert!(status.success(), "{stdout}\n{stderr}");
-    let (got_csv, got_aem) = product_files(&out);
-    assert!(
-        got_csv == csv,
-        "product.csv differs from the fault-free run's"
-    );
-    assert!(
-        got_aem == aem,
-        "product.aem differs from the fault-free run's"
-    );
+    assert_fault_free(&out, &csv, &aem);
     for (kind, at) in stopped_at {
         let line = stderr
             .lines()
@@ -442,11 +445,7 @@ fn a_lost_optional_recorder_leaves_an_incomplete_recording_and_a_complete_run() 
         "ANSI codes in a piped log:\n{stderr}"
     );
     assert!(!stderr.contains("No config file was loaded"), "{stderr}");
-    let (got_csv, got_aem) = product_files(&out);
-    assert!(
-        got_csv == csv && got_aem == aem,
-        "the product differs from the fault-free run's"
-    );
+    assert_fault_free(&out, &csv, &aem);
     let s = summary(&out);
     let lost = s["supervision"]["lost_optional_nodes"].as_array().unwrap();
     assert_eq!(lost.len(), 1, "{s}");
