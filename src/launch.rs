@@ -12,6 +12,7 @@
 //! # duration = 300.0          # optional: simulate this many s instead of the scenario's own
 //! # on_bad_record = "skip"    # or "fail": what a bad record of a telemetry file does
 //! # max_rate = 1.0            # rad/s: a gyro sample above this is rejected
+//! # max_record_bytes = 65536  # a longer line of an input file is a bad record
 //! [filter]
 //! states = 15                   # 6 or 15
 //! [[node]]
@@ -24,6 +25,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+use crate::formats::bounded_read::{MAX_MAX_RECORD_BYTES, MIN_MAX_RECORD_BYTES};
 use crate::formats::telemetry_dir::TelemetryPaths;
 use crate::formats::validation::InputOptions;
 
@@ -91,6 +93,21 @@ pub struct InputArgs {
     /// A gyro sample whose rate about any axis is above this is rejected, rad/s.
     #[arg(long)]
     pub max_rate: Option<f64>,
+    /// A line of an input file longer than this many bytes is a bad record (default 65536).
+    #[arg(long)]
+    pub max_record_bytes: Option<usize>,
+}
+
+/// Checks a configured record limit: between [`MIN_MAX_RECORD_BYTES`] and
+/// [`MAX_MAX_RECORD_BYTES`].
+fn record_limit(bytes: usize) -> Result<usize, String> {
+    if (MIN_MAX_RECORD_BYTES..=MAX_MAX_RECORD_BYTES).contains(&bytes) {
+        Ok(bytes)
+    } else {
+        Err(format!(
+            "{bytes} is not between {MIN_MAX_RECORD_BYTES} and {MAX_MAX_RECORD_BYTES} bytes"
+        ))
+    }
 }
 
 impl InputArgs {
@@ -106,6 +123,9 @@ impl InputArgs {
             }
             o.max_rate_rad_s = m;
         }
+        if let Some(b) = self.max_record_bytes {
+            o.max_record_bytes = record_limit(b).map_err(|e| format!("--max-record-bytes {e}"))?;
+        }
         Ok(o)
     }
 
@@ -117,6 +137,9 @@ impl InputArgs {
         }
         if let Some(m) = self.max_rate {
             a.extend(["--max-rate".to_string(), format!("{m:e}")]);
+        }
+        if let Some(b) = self.max_record_bytes {
+            a.extend(["--max-record-bytes".to_string(), b.to_string()]);
         }
         a
     }
@@ -248,6 +271,7 @@ struct RawSource {
     duration: Option<f64>,
     on_bad_record: Option<String>,
     max_rate: Option<f64>,
+    max_record_bytes: Option<usize>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -377,7 +401,7 @@ pub struct Launch {
     /// scenario's own duration; e.g. a short run for a real-time benchmark.
     pub duration: Option<f64>,
     /// How the telemetry files' bad records are handled (`[source] on_bad_record` = skip|fail,
-    /// `max_rate` rad/s).
+    /// `max_rate` rad/s, `max_record_bytes`).
     pub input: InputOptions,
     /// Filter states: 6 or 15.
     pub states: u8,
@@ -403,10 +427,14 @@ impl Launch {
     /// Reads and checks a launch file.
     pub fn from_file(path: &Path) -> Result<Launch, LaunchError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| LaunchError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let limit = crate::formats::bounded_read::SMALL_FILE_LIMIT;
+        let text =
+            crate::formats::bounded_read::read_small_text(path, limit).map_err(|source| {
+                LaunchError::Io {
+                    file: file.clone(),
+                    source,
+                }
+            })?;
         let raw: RawLaunch = toml::from_str(&text).map_err(|e| LaunchError::Parse {
             file: file.clone(),
             reason: e.to_string().trim_end().to_string(),
@@ -470,6 +498,10 @@ impl Launch {
                 ));
             }
             input.max_rate_rad_s = m;
+        }
+        if let Some(b) = r.max_record_bytes {
+            input.max_record_bytes =
+                record_limit(b).map_err(|e| invalid("source.max_record_bytes", e))?;
         }
         let duration = raw.source.duration;
         if let Some(d) = duration {

@@ -557,10 +557,14 @@ impl Scenario {
     /// Reads and checks a scenario file.
     pub fn from_file(path: &Path) -> Result<Scenario, ScenarioError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let limit = crate::formats::bounded_read::SMALL_FILE_LIMIT;
+        let text =
+            crate::formats::bounded_read::read_small_text(path, limit).map_err(|source| {
+                ScenarioError::Io {
+                    file: file.clone(),
+                    source,
+                }
+            })?;
         Scenario::from_toml(&text, &file)
     }
 

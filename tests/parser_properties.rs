@@ -6,8 +6,11 @@
 use std::path::Path;
 
 use padstream::attitude::to_wire;
+use padstream::formats::bounded_read::read_bounded_from;
+use padstream::formats::record_errors::ReadError;
 use padstream::formats::recording::Recording;
 use padstream::formats::sensor_input::{parse_gyro_input, parse_star_input};
+use padstream::formats::telemetry_header::SensorFile;
 use padstream::formats::telemetry_header::{TELEMETRY_GYRO_FORMAT, TELEMETRY_STAR_FORMAT};
 use padstream::formats::validation::{InputOptions, InputReport};
 use padstream::telemetry::StarReading;
@@ -78,6 +81,28 @@ fn records(lines: &[String]) -> u64 {
         .iter()
         .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
         .count() as u64
+}
+
+/// The file of generated `lines`, or `None` when none of its records was accepted: that must
+/// be the error, with the right count of data lines (a run on it would make an empty product).
+fn read_or_nothing<T>(
+    read: Result<SensorFile<T>, ReadError>,
+    lines: &[String],
+) -> Result<Option<SensorFile<T>>, TestCaseError> {
+    match read {
+        Ok(f) => {
+            prop_assert_eq!(f.report.records, records(lines));
+            prop_assert!(f.report.accepted > 0);
+            Ok(Some(f))
+        }
+        Err(ReadError::NothingAccepted { records: n, .. }) => {
+            prop_assert_eq!(n, records(lines));
+            Ok(None)
+        }
+        Err(e) => Err(TestCaseError::fail(format!(
+            "a well-formed header is always read: {e}"
+        ))),
+    }
 }
 
 fn check_report(r: &InputReport) {
@@ -271,8 +296,7 @@ proptest! {
             text.push('\n');
         }
         let f = parse_gyro_input(text.as_bytes(), "g.csv", &InputOptions::default());
-        let f = f.expect("a well-formed header is always read");
-        prop_assert_eq!(f.report.records, records(&lines));
+        read_or_nothing(f, &lines)?;
         check_gyro(text.as_bytes(), &InputOptions::default());
     }
 
@@ -282,8 +306,7 @@ proptest! {
     ) {
         let text = STAR_HEADER.to_string() + &lines.join("\n") + "\n";
         let f = parse_star_input(text.as_bytes(), "s.csv", &InputOptions::default(), TaiNs(0));
-        let f = f.expect("a well-formed header is always read");
-        prop_assert_eq!(f.report.records, records(&lines));
+        read_or_nothing(f, &lines)?;
         check_star(text.as_bytes());
     }
 
@@ -293,9 +316,9 @@ proptest! {
     ) {
         let text = STAR_VECTOR_HEADER.to_string() + &lines.join("\n") + "\n";
         let f = parse_star_input(text.as_bytes(), "v.csv", &InputOptions::default(), TaiNs(0));
-        let f = f.expect("a well-formed header is always read");
-        prop_assert_eq!(f.report.records, records(&lines));
-        prop_assert!(f.report.quest.is_some());
+        if let Some(f) = read_or_nothing(f, &lines)? {
+            prop_assert!(f.report.quest.is_some());
+        }
         check_star(text.as_bytes());
     }
 
@@ -305,16 +328,63 @@ proptest! {
     ) {
         let text = GYRO_PACKAGE_HEADER.to_string() + &lines.join("\n") + "\n";
         let f = parse_gyro_input(text.as_bytes(), "p.csv", &InputOptions::default());
-        let f = f.expect("a well-formed header is always read");
-        prop_assert_eq!(f.report.records, records(&lines));
-        // A switch is a change of the set in use, between accepted samples in time order.
-        for w in f.report.gyro_switches.windows(2) {
-            prop_assert!(w[1].time_ns > w[0].time_ns);
-        }
-        for s in &f.report.gyro_switches {
-            prop_assert_ne!(s.from, s.to);
+        if let Some(f) = read_or_nothing(f, &lines)? {
+            // A switch is a change of the set in use, between accepted samples in time order.
+            for w in f.report.gyro_switches.windows(2) {
+                prop_assert!(w[1].time_ns > w[0].time_ns);
+            }
+            for s in &f.report.gyro_switches {
+                prop_assert_ne!(s.from, s.to);
+            }
         }
         check_gyro(text.as_bytes(), &InputOptions::default());
+    }
+
+    /// The record limit: a line over it is rejected at its own line as `oversize` and every
+    /// other line is read as without it; the bounded reader keeps at most limit + 1 bytes of
+    /// any line, whatever its length and however the reads split it.
+    #[test]
+    fn lines_over_the_record_limit_are_rejected_and_bounded(
+        lengths in prop::collection::vec(0usize..3000, 1..12),
+        limit in 256usize..2048,
+        read_size in 1usize..700,
+    ) {
+        let mut text = GYRO_HEADER.to_string();
+        let mut over = Vec::new();
+        for (i, n) in lengths.iter().enumerate() {
+            let line = GYRO_HEADER.lines().count() + i + 1;
+            // Time stamps rise by 0.1 s a line, so every line within the limit is accepted.
+            let stamp = format!("2003-10-01T00:{:02}:{:02}.{}00000000Z", i / 600, (i / 10) % 60, i % 10);
+            let padded = format!("{stamp},0.1,0.2,0.3,valid{}", " ".repeat(*n));
+            if padded.len() > limit {
+                over.push(line);
+            }
+            text += &padded;
+            text.push('\n');
+        }
+        let bounded = read_bounded_from(
+            std::io::BufReader::with_capacity(read_size, text.as_bytes()),
+            limit,
+        ).unwrap();
+        for l in bounded.split(|&b| b == b'\n') {
+            prop_assert!(l.len() <= limit + 1);
+        }
+        let options = InputOptions { max_record_bytes: limit, ..InputOptions::default() };
+        match parse_gyro_input(&bounded, "g.csv", &options) {
+            Ok(f) => {
+                prop_assert_eq!(f.report.records, lengths.len() as u64);
+                prop_assert_eq!(f.report.rejected, over.len() as u64);
+                prop_assert_eq!(f.records.len(), lengths.len() - over.len());
+                let rejected: Vec<usize> = f.report.first.iter().map(|b| b.line).collect();
+                prop_assert_eq!(&rejected[..], &over[..over.len().min(rejected.len())]);
+                prop_assert!(f.report.first.iter().all(|b| b.kind.name() == "oversize"));
+            }
+            Err(ReadError::NothingAccepted { records, .. }) => {
+                prop_assert_eq!(records, lengths.len() as u64);
+                prop_assert_eq!(over.len(), lengths.len());
+            }
+            Err(e) => return Err(TestCaseError::fail(e.to_string())),
+        }
     }
 
     /// Well-formed gyro lines are all accepted, and each sample is what its fields say: the

@@ -133,25 +133,40 @@ impl<R> CsvFile<R> {
     }
 }
 
-/// Reads a file of `R` records; the first malformed line stops the read with an error naming
-/// file, line, column and reason.
-pub fn read_csv<R: CsvRecord>(path: &std::path::Path) -> Result<CsvFile<R>, ReadError> {
+/// Reads a file of `R` records; the first malformed line, or one longer than `limit` bytes,
+/// stops the read with an error naming file, line, column and reason.
+pub fn read_csv<R: CsvRecord>(
+    path: &std::path::Path,
+    limit: usize,
+) -> Result<CsvFile<R>, ReadError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ReadError::Io {
-        file: file.clone(),
-        source,
-    })?;
-    parse_csv(&text, &file)
+    let text = crate::formats::bounded_read::read_bounded_text(path, limit)?;
+    parse_csv(&text, &file, limit)
 }
 
 /// Parses the text of a file of `R` records; `file` names it in errors.
-pub fn parse_csv<R: CsvRecord>(text: &str, file: &str) -> Result<CsvFile<R>, ReadError> {
+pub fn parse_csv<R: CsvRecord>(
+    text: &str,
+    file: &str,
+    limit: usize,
+) -> Result<CsvFile<R>, ReadError> {
     let err = |line: usize, column: Option<String>, reason: String| ReadError::Format {
         file: file.to_string(),
         line,
         column,
         reason,
     };
+    if let Some((n, _)) = text
+        .lines()
+        .enumerate()
+        .find(|(_, l)| crate::formats::bounded_read::oversize(l.as_bytes(), limit))
+    {
+        return Err(err(
+            n + 1,
+            None,
+            crate::formats::bounded_read::oversize_reason(limit),
+        ));
+    }
     let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l));
     let format_line = format!("# {}", R::FORMAT);
     match lines.next() {
@@ -565,7 +580,7 @@ mod tests {
             },
         ];
         let text = written(&frames);
-        let back = parse_csv::<StarFrame>(&text, "star.csv").unwrap();
+        let back = parse_csv::<StarFrame>(&text, "star.csv", 1 << 16).unwrap();
         assert_eq!(back.meta("k"), Some("v w"));
         assert_eq!(back.records.len(), 2);
         assert_eq!(back.records[1], frames[1]);
@@ -612,13 +627,13 @@ mod tests {
             ),
         ];
         for (text, want) in cases {
-            let e = parse_csv::<GyroSample>(&text, "gyro.csv")
+            let e = parse_csv::<GyroSample>(&text, "gyro.csv", 1 << 16)
                 .unwrap_err()
                 .to_string();
             assert!(e.contains(want), "{e}");
             assert!(e.starts_with("gyro.csv:"), "{e}");
         }
-        let e = parse_csv::<GyroSample>(&good.replace("2e-4", "x"), "gyro.csv")
+        let e = parse_csv::<GyroSample>(&good.replace("2e-4", "x"), "gyro.csv", 1 << 16)
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("gyro.csv:8:"), "{e}");

@@ -31,6 +31,21 @@ pub enum ReadError {
         /// What is wrong.
         reason: String,
     },
+    /// The file was read, but not one record of it was accepted: every data line was rejected,
+    /// or there was none.
+    #[error("{file}: no record accepted: {}", match (records, first) {
+        (0, _) => "the file has no data lines".to_string(),
+        (n, Some(f)) => format!("all {n} data lines were rejected; the first: {f}"),
+        (n, None) => format!("all {n} data lines were rejected"),
+    })]
+    NothingAccepted {
+        /// The file.
+        file: String,
+        /// Its data lines.
+        records: u64,
+        /// The first rejection, `file:line: reason`.
+        first: Option<String>,
+    },
 }
 
 /// Why a record was rejected; the names are what `summary.json` counts.
@@ -63,6 +78,8 @@ pub enum BadKind {
     Status,
     /// The last line has no line feed: the tail of an interrupted write.
     Truncated,
+    /// A line longer than the record limit.
+    Oversize,
 }
 
 impl BadKind {
@@ -82,6 +99,7 @@ impl BadKind {
             BadKind::AbsurdRate => "absurd_rate",
             BadKind::Status => "status",
             BadKind::Truncated => "truncated",
+            BadKind::Oversize => "oversize",
         }
     }
 }

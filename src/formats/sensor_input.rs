@@ -20,6 +20,7 @@ use nalgebra::Vector3;
 use padstream_messages::{GyroStatus, StarStatus};
 
 use crate::attitude::from_wire;
+use crate::formats::bounded_read::read_bounded;
 use crate::formats::csv::{CsvRecord, FieldError};
 use crate::formats::gyro_axes_file::parse_gyro_axes;
 use crate::formats::record_errors::{BadKind, ReadError};
@@ -41,13 +42,9 @@ use crate::time::{MissionTime, NS_PER_S};
 /// component) is off by far more and is rejected.
 pub const TELEMETRY_QUATERNION_TOLERANCE: f64 = 1e-6;
 
-fn read_bytes(path: &Path) -> Result<(Vec<u8>, String), ReadError> {
-    let file = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
-        file: file.clone(),
-        source,
-    })?;
-    Ok((bytes, file))
+fn read_bytes(path: &Path, options: &InputOptions) -> Result<(Vec<u8>, String), ReadError> {
+    let bytes = read_bounded(path, options.max_record_bytes)?;
+    Ok((bytes, path.display().to_string()))
 }
 
 /// Reads a gyro file of either dialect.
@@ -55,7 +52,7 @@ pub fn read_gyro_input(
     path: &Path,
     options: &InputOptions,
 ) -> Result<SensorFile<GyroSample>, ReadError> {
-    let (bytes, file) = read_bytes(path)?;
+    let (bytes, file) = read_bytes(path, options)?;
     parse_gyro_input(&bytes, &file, options)
 }
 
@@ -65,22 +62,32 @@ pub fn read_star_input(
     options: &InputOptions,
     epoch: TaiNs,
 ) -> Result<SensorFile<StarFrame>, ReadError> {
-    let (bytes, file) = read_bytes(path)?;
+    let (bytes, file) = read_bytes(path, options)?;
     parse_star_input(&bytes, &file, options, epoch)
 }
 
 /// Mission time 0 of a gyro file: its declared epoch or, for an ISO-stamped telemetry file
 /// that declares none, midnight TAI of its first accepted sample.
 pub fn gyro_epoch(path: &Path, options: &InputOptions) -> Result<TaiNs, ReadError> {
-    let (bytes, file) = read_bytes(path)?;
+    let (bytes, file) = read_bytes(path, options)?;
     if bytes.starts_with(TELEMETRY_GYRO_FORMAT.as_bytes()) {
-        let s = split_sections(&bytes, &file, TELEMETRY_GYRO_FORMAT)?;
+        let s = split_sections(
+            &bytes,
+            &file,
+            TELEMETRY_GYRO_FORMAT,
+            options.max_record_bytes,
+        )?;
         if let Some(epoch) = clock(&s, &file)?.epoch {
             return Ok(epoch);
         }
         return Ok(telemetry_gyro(&s, &file, options)?.epoch);
     }
-    let s = split_sections(&bytes, &file, &format!("# {}", GyroSample::FORMAT))?;
+    let s = split_sections(
+        &bytes,
+        &file,
+        &format!("# {}", GyroSample::FORMAT),
+        options.max_record_bytes,
+    )?;
     internal_epoch(&s, &file)
 }
 
@@ -91,10 +98,16 @@ pub fn parse_gyro_input(
     options: &InputOptions,
 ) -> Result<SensorFile<GyroSample>, ReadError> {
     if bytes.starts_with(TELEMETRY_GYRO_FORMAT.as_bytes()) {
-        let s = split_sections(bytes, file, TELEMETRY_GYRO_FORMAT)?;
+        let s = split_sections(bytes, file, TELEMETRY_GYRO_FORMAT, options.max_record_bytes)?;
         return telemetry_gyro(&s, file, options);
     }
-    let s = split_internal(bytes, file, GyroSample::FORMAT, TELEMETRY_GYRO_FORMAT)?;
+    let s = split_internal(
+        bytes,
+        file,
+        GyroSample::FORMAT,
+        TELEMETRY_GYRO_FORMAT,
+        options,
+    )?;
     let epoch = internal_epoch(&s, file)?;
     let mut c = Collector::new(file, options.on_bad_record, options.owned.gyro());
     let mut records: Vec<GyroSample> = Vec::new();
@@ -124,7 +137,7 @@ pub fn parse_gyro_input(
     Ok(SensorFile {
         records,
         epoch,
-        report: c.finish(),
+        report: c.finish()?,
     })
 }
 
@@ -136,10 +149,16 @@ pub fn parse_star_input(
     epoch: TaiNs,
 ) -> Result<SensorFile<StarFrame>, ReadError> {
     if bytes.starts_with(TELEMETRY_STAR_FORMAT.as_bytes()) {
-        let s = split_sections(bytes, file, TELEMETRY_STAR_FORMAT)?;
+        let s = split_sections(bytes, file, TELEMETRY_STAR_FORMAT, options.max_record_bytes)?;
         return telemetry_star(&s, file, options, epoch);
     }
-    let s = split_internal(bytes, file, StarFrame::FORMAT, TELEMETRY_STAR_FORMAT)?;
+    let s = split_internal(
+        bytes,
+        file,
+        StarFrame::FORMAT,
+        TELEMETRY_STAR_FORMAT,
+        options,
+    )?;
     let own = internal_epoch(&s, file)?;
     let shift = own.0 - epoch.0;
     let mut c = Collector::new(file, options.on_bad_record, options.owned.star());
@@ -163,7 +182,7 @@ pub fn parse_star_input(
     Ok(SensorFile {
         records,
         epoch,
-        report: c.finish(),
+        report: c.finish()?,
     })
 }
 
@@ -173,9 +192,10 @@ fn split_internal<'a>(
     file: &str,
     format: &str,
     telemetry: &str,
+    options: &InputOptions,
 ) -> Result<Sections<'a>, ReadError> {
     let line = format!("# {format}");
-    split_sections(bytes, file, &line).map_err(|e| match e {
+    split_sections(bytes, file, &line, options.max_record_bytes).map_err(|e| match e {
         ReadError::Format {
             line: 1, reason, ..
         } if reason.starts_with("missing header") => header_err(
@@ -457,7 +477,7 @@ fn telemetry_gyro(
         // Both are within 1900–2150 (the clock's bound), so this does not overflow.
         g.time = MissionTime(g.time.ns() - epoch.0);
     }
-    let mut report = c.finish();
+    let mut report = c.finish()?;
     report.gyro_switches = switches
         .switches
         .into_iter()
@@ -629,7 +649,7 @@ fn telemetry_star(
     Ok(SensorFile {
         records: frames,
         epoch: run_epoch,
-        report: c.finish(),
+        report: c.finish()?,
     })
 }
 

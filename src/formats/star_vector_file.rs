@@ -206,7 +206,7 @@ pub(crate) fn parse_star_vectors(
             frame
         })
         .collect();
-    let mut report = c.finish();
+    let mut report = c.finish()?;
     report.quest = Some(counts);
     Ok(SensorFile {
         records,

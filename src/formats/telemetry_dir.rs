@@ -300,7 +300,7 @@ pub fn read_telemetry_files(
     let stars = read_star_input(&paths.star, options, gyro.epoch)?;
     let (truth, true_calibration) = match &paths.truth {
         Some(p) => {
-            let file = read_csv::<TruthSample>(p)?;
+            let file = read_csv::<TruthSample>(p, options.max_record_bytes)?;
             let k = file.meta("scale_factor").and_then(numbers::<3>);
             let m = file.meta("misalignment").and_then(numbers::<6>);
             let calibration = k.zip(m).map(|(k, m)| {
@@ -314,7 +314,7 @@ pub fn read_telemetry_files(
         None => (None, None),
     };
     let starless = match &paths.starless {
-        Some(p) => Some(read_csv::<StarlessInterval>(p)?.records),
+        Some(p) => Some(read_csv::<StarlessInterval>(p, options.max_record_bytes)?.records),
         None => None,
     };
     Ok(TelemetryData {

@@ -10,6 +10,7 @@ use std::fmt;
 
 use serde::Serialize;
 
+use crate::formats::bounded_read::{DEFAULT_MAX_RECORD_BYTES, oversize, oversize_reason};
 use crate::formats::record_errors::{BadKind, ReadError};
 use crate::sensors::gyro_geometry::AxisSwitch;
 use crate::sensors::star_vectors::SolveCounts;
@@ -87,6 +88,10 @@ pub struct InputOptions {
     pub max_rate_rad_s: f64,
     /// Which files this reader enforces the policy on and logs rejections of.
     pub owned: FilesOwned,
+    /// The longest line a file may have, bytes without its line feed: a longer data line is
+    /// a bad record, a longer header line refuses the file, and no more than this is ever held
+    /// of one line ([`crate::formats::bounded_read`]).
+    pub max_record_bytes: usize,
 }
 
 impl Default for InputOptions {
@@ -95,6 +100,7 @@ impl Default for InputOptions {
             on_bad_record: OnBadRecord::Skip,
             max_rate_rad_s: DEFAULT_MAX_RATE_RAD_S,
             owned: FilesOwned::All,
+            max_record_bytes: DEFAULT_MAX_RECORD_BYTES,
         }
     }
 }
@@ -259,8 +265,20 @@ impl Collector {
         Ok(())
     }
 
-    /// The report.
-    pub fn finish(self) -> InputReport {
+    /// The report; a file of which no record was accepted is an error, since a run on it
+    /// would end with an empty product and look like success.
+    pub fn finish(self) -> Result<InputReport, ReadError> {
+        if self.report.accepted == 0 {
+            return Err(ReadError::NothingAccepted {
+                file: self.report.file.clone(),
+                records: self.report.records,
+                first: self
+                    .report
+                    .first
+                    .first()
+                    .map(|b| format_bad(&self.report.file, b)),
+            });
+        }
         if self.log && self.report.rejected > REPORTED_RECORDS as u64 {
             tracing::warn!(
                 "{}: {} more rejected records not listed",
@@ -268,7 +286,7 @@ impl Collector {
                 self.report.rejected - REPORTED_RECORDS as u64
             );
         }
-        self.report
+        Ok(self.report)
     }
 }
 
@@ -277,10 +295,12 @@ impl Collector {
 pub struct DataLine<'a> {
     /// 1-based line number.
     pub line: usize,
-    /// Its text, or `None` if it is not UTF-8.
+    /// Its text, or `None` if it is not UTF-8 or is over the record limit.
     pub text: Option<&'a str>,
     /// Whether a line feed ended it.
     pub terminated: bool,
+    /// The record limit it is over, if it is.
+    pub over_limit: Option<usize>,
 }
 
 /// A file split into its header (the format line, `key = value` lines) and data lines.
@@ -307,11 +327,13 @@ impl Sections<'_> {
 }
 
 /// Splits `bytes` into sections. A missing format line, an empty file, a header that is not
-/// text or has no column line are errors of the whole file: nothing in it can be trusted.
+/// text, has a line over `limit` bytes or has no column line are errors of the whole file:
+/// nothing in it can be trusted. A data line over `limit` is kept as a bad record.
 pub fn split_sections<'a>(
     bytes: &'a [u8],
     file: &str,
     format_line: &str,
+    limit: usize,
 ) -> Result<Sections<'a>, ReadError> {
     let err = |line: usize, reason: String| ReadError::Format {
         file: file.to_string(),
@@ -328,14 +350,26 @@ pub fn split_sections<'a>(
         .map(|(i, raw)| {
             let terminated = raw.last() == Some(&b'\n');
             let body = raw.strip_suffix(b"\n").unwrap_or(raw);
+            let long = oversize(body, limit);
             let body = body.strip_suffix(b"\r").unwrap_or(body);
             DataLine {
                 line: i + 1,
-                text: std::str::from_utf8(body).ok(),
+                text: if long {
+                    None
+                } else {
+                    std::str::from_utf8(body).ok()
+                },
                 terminated,
+                over_limit: long.then_some(limit),
             }
         });
-    let first = lines.next().and_then(|l| l.text).unwrap_or("");
+    let first = lines.next();
+    if let Some(l) = first
+        && l.over_limit.is_some()
+    {
+        return Err(err(1, oversize_reason(limit)));
+    }
+    let first = first.and_then(|l| l.text).unwrap_or("");
     if first.trim_end() != format_line {
         return Err(err(
             1,
@@ -349,6 +383,9 @@ pub fn split_sections<'a>(
     let mut declared: Vec<(String, String, usize)> = Vec::new();
     let mut columns = None;
     for l in lines.by_ref() {
+        if l.over_limit.is_some() {
+            return Err(err(l.line, format!("header: {}", oversize_reason(limit))));
+        }
         let Some(text) = l.text else {
             return Err(err(l.line, "the header is not UTF-8 text".into()));
         };
@@ -400,6 +437,9 @@ pub fn split_sections<'a>(
 /// The fields of a data line, or the fault that stops it being one: not text, truncated, or
 /// not `expected` fields.
 pub fn fields<'a>(l: &DataLine<'a>, expected: usize) -> Result<Vec<&'a str>, Fault> {
+    if let Some(limit) = l.over_limit {
+        return Err(Fault::record(BadKind::Oversize, oversize_reason(limit)));
+    }
     let Some(text) = l.text else {
         return Err(Fault::record(
             BadKind::Encoding,
@@ -468,12 +508,14 @@ mod tests {
     #[test]
     fn sections_and_lines() {
         let text = b"# fmt/1\n# a = b c\n# free comment\nt,x\n1,2\n\n# note\n3,4";
-        let s = split_sections(text, "f.csv", "# fmt/1").unwrap();
+        let s = split_sections(text, "f.csv", "# fmt/1", 64).unwrap();
         assert_eq!(s.meta("a"), Some("b c"));
         // The same declaration twice, with the same value, is harmless.
         let twice = b"# fmt/1\n# a = b\n# a = b\nt,x\n";
         assert_eq!(
-            split_sections(twice, "f.csv", "# fmt/1").unwrap().meta("a"),
+            split_sections(twice, "f.csv", "# fmt/1", 64)
+                .unwrap()
+                .meta("a"),
             Some("b")
         );
         assert_eq!(s.columns, "t,x");
@@ -491,6 +533,60 @@ mod tests {
     }
 
     #[test]
+    fn a_line_over_the_limit_is_a_bad_record_or_a_bad_header() {
+        let long = "9".repeat(65);
+        let text = format!("# fmt/1\nt,x\n1,2\n{long}\n3,4\n");
+        let s = split_sections(text.as_bytes(), "f.csv", "# fmt/1", 64).unwrap();
+        assert_eq!(s.data.len(), 3);
+        let f = fields(&s.data[1], 2).unwrap_err();
+        assert_eq!(f.kind, BadKind::Oversize);
+        assert_eq!(
+            f.reason,
+            "the line is longer than the record limit of 64 bytes"
+        );
+        assert!(fields(&s.data[2], 2).is_ok());
+        // 64 bytes (and a CR) are within the limit.
+        let at = format!("# fmt/1\nt,x\n{}\r\n", "9".repeat(64));
+        let s = split_sections(at.as_bytes(), "f.csv", "# fmt/1", 64).unwrap();
+        assert_eq!(s.data[0].over_limit, None);
+        let header = format!("# fmt/1\n# a = {long}\nt,x\n");
+        let e = split_sections(header.as_bytes(), "f.csv", "# fmt/1", 64)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "f.csv:2: header: the line is longer than the record limit of 64 bytes"
+        );
+    }
+
+    #[test]
+    fn a_file_with_nothing_accepted_is_an_error() {
+        let c = Collector::new("f.csv", OnBadRecord::Skip, false);
+        assert_eq!(
+            c.finish().unwrap_err().to_string(),
+            "f.csv: no record accepted: the file has no data lines"
+        );
+        let mut c = Collector::new("f.csv", OnBadRecord::Skip, false);
+        for line in [4, 5] {
+            c.record();
+            c.reject(
+                line,
+                Fault::at("x", BadKind::NotFinite, "`NaN` is not finite"),
+            )
+            .unwrap();
+        }
+        assert_eq!(
+            c.finish().unwrap_err().to_string(),
+            "f.csv: no record accepted: all 2 data lines were rejected; the first: \
+             f.csv:4: column `x`: `NaN` is not finite"
+        );
+        let mut c = Collector::new("f.csv", OnBadRecord::Skip, false);
+        c.record();
+        c.accept();
+        assert_eq!(c.finish().unwrap().accepted, 1);
+    }
+
+    #[test]
     fn whole_file_errors() {
         for (text, want) in [
             (&b""[..], "f.csv:1: the file is empty"),
@@ -503,7 +599,7 @@ mod tests {
                 "f.csv:4: header `time_system` declared again as `UTC`; line 2 declared `TAI`",
             ),
         ] {
-            let e = split_sections(text, "f.csv", "# fmt/1")
+            let e = split_sections(text, "f.csv", "# fmt/1", 64)
                 .unwrap_err()
                 .to_string();
             assert!(e.contains(want), "{e}");
@@ -521,7 +617,9 @@ mod tests {
             )
             .unwrap();
         }
-        let r = c.finish();
+        c.record();
+        c.accept();
+        let r = c.finish().unwrap();
         assert_eq!(r.rejected, 25);
         assert_eq!(r.first.len(), REPORTED_RECORDS);
         assert_eq!(r.by_kind["not_finite"], 25);

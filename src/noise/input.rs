@@ -105,16 +105,26 @@ pub fn read_gyro(
     options: &InputOptions,
 ) -> Result<GyroSeries, ReadError> {
     let file = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
-        file: file.clone(),
-        source,
-    })?;
+    let limit = options.max_record_bytes;
+    let bytes = crate::formats::bounded_read::read_bounded(path, limit)?;
     if bytes.starts_with(b"# padstream-gyro/") || bytes.starts_with(b"# padstream-telemetry-gyro/")
     {
         let input = parse_gyro_input(&bytes, &file, options)?;
         return Ok(from_samples(&input.records, &file));
     }
     let text = String::from_utf8_lossy(&bytes);
+    if let Some((i, _)) = text
+        .lines()
+        .enumerate()
+        .find(|(_, l)| crate::formats::bounded_read::oversize(l.as_bytes(), limit))
+    {
+        return Err(format_err(
+            &file,
+            i + 1,
+            None,
+            crate::formats::bounded_read::oversize_reason(limit),
+        ));
+    }
     let mut lines = text
         .lines()
         .enumerate()

@@ -10,6 +10,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 use iceoryx2::prelude::ZeroCopySend;
+use padstream::formats::bounded_read::{SMALL_FILE_LIMIT, read_small_text};
 use padstream::formats::recording::{Header, Message, Recorder, recorded_topics};
 use padstream::nodes::one_process::source_epoch;
 use padstream_bus::args::NodeArgs;
@@ -128,7 +129,7 @@ fn main() -> anyhow::Result<()> {
 
     let out = cli.node.out.clone().unwrap_or_else(|| launch.out.clone());
     let path = cli.file.clone().unwrap_or_else(|| out.join(RECORDING_FILE));
-    let launch_text = std::fs::read_to_string(&cli.node.launch)
+    let launch_text = read_small_text(&cli.node.launch, SMALL_FILE_LIMIT)
         .with_context(|| format!("reading {}", cli.node.launch.display()))?;
     let header = Header {
         launch_path: cli.node.launch.display().to_string(),

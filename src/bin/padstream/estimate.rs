@@ -6,6 +6,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use padstream::estimators::FilterTuning;
+use padstream::formats::bounded_read::{
+    DEFAULT_MAX_RECORD_BYTES, SMALL_FILE_LIMIT, read_small_text,
+};
 use padstream::formats::csv::{FileMeta, read_csv};
 use padstream::formats::telemetry_dir::{read_telemetry, write_product};
 use padstream::formats::validation::InputOptions;
@@ -49,8 +52,8 @@ pub fn tuning(path: Option<&Path>) -> anyhow::Result<FilterTuning> {
     let Some(path) = path else {
         return Ok(FilterTuning::default());
     };
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text = read_small_text(path, SMALL_FILE_LIMIT)
+        .with_context(|| format!("reading {}", path.display()))?;
     let t: FilterTuning = toml::from_str(&text)
         .with_context(|| format!("{}: invalid filter config", path.display()))?;
     Ok(t)
@@ -220,7 +223,7 @@ pub fn run_evaluate(args: EvaluateArgs) -> anyhow::Result<()> {
     let mut all = Vec::new();
     let mut gap_rows = Vec::new();
     for path in &args.estimate {
-        let file = read_csv::<ProductRow>(path)?;
+        let file = read_csv::<ProductRow>(path, DEFAULT_MAX_RECORD_BYTES)?;
         let est: Vec<_> = file.records.iter().map(|r| r.estimate).collect();
         let label = path
             .file_stem()
@@ -269,7 +272,7 @@ pub fn run_plot(args: PlotArgs) -> anyhow::Result<()> {
             args.data.display()
         );
     };
-    let rows = read_csv::<ProductRow>(&args.estimate)?.records;
+    let rows = read_csv::<ProductRow>(&args.estimate, DEFAULT_MAX_RECORD_BYTES)?.records;
     let est: Vec<_> = rows.iter().map(|r| r.estimate).collect();
     let name = args
         .estimate

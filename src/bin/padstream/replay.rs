@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use padstream::formats::bounded_read::{SMALL_FILE_LIMIT, read_small_text};
 use padstream::formats::recording::Recording;
 
 /// Arguments of `padstream replay`.
@@ -46,9 +47,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // refused here with its reason, not by a replay node half-way.
     let header = Recording::read(&args.file)?.header;
     let text = match &args.launch {
-        Some(p) => {
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
-        }
+        Some(p) => read_small_text(p, SMALL_FILE_LIMIT)
+            .with_context(|| format!("reading {}", p.display()))?,
         None => header.launch_text.clone(),
     };
     let name = toml::from_str::<toml::Table>(&text)
