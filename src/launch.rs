@@ -426,16 +426,22 @@ impl Launch {
 
     /// Reads and checks a launch file.
     pub fn from_file(path: &Path) -> Result<Launch, LaunchError> {
-        let file = path.display().to_string();
         let limit = crate::formats::bounded_read::SMALL_FILE_LIMIT;
         let text =
             crate::formats::bounded_read::read_small_text(path, limit).map_err(|source| {
                 LaunchError::Io {
-                    file: file.clone(),
+                    file: path.display().to_string(),
                     source,
                 }
             })?;
-        let raw: RawLaunch = toml::from_str(&text).map_err(|e| LaunchError::Parse {
+        Launch::from_text(&text, path)
+    }
+
+    /// Checks the text of a launch file; `path` names it and its directory is the one its
+    /// relative paths are resolved against (nothing is read from it).
+    pub fn from_text(text: &str, path: &Path) -> Result<Launch, LaunchError> {
+        let file = path.display().to_string();
+        let raw: RawLaunch = toml::from_str(text).map_err(|e| LaunchError::Parse {
             file: file.clone(),
             reason: e.to_string().trim_end().to_string(),
         })?;
@@ -607,7 +613,51 @@ impl Launch {
                 ));
             }
         };
-        let has = |k: NodeKind| raw.node.iter().any(|n| n.kind == k);
+        let count = |k: NodeKind| raw.node.iter().filter(|n| n.kind == k).count();
+        // A run that cannot end in a product is refused now, not when it has run to the end.
+        for (kind, name, role) in [
+            (
+                NodeKind::GyroReplay,
+                "gyro-replay",
+                "publishes the gyro stream",
+            ),
+            (
+                NodeKind::StarReplay,
+                "star-replay",
+                "publishes the star stream",
+            ),
+            (NodeKind::Ekf, "ekf", "makes the attitude estimates"),
+            (NodeKind::Product, "product", "writes the product"),
+        ] {
+            match count(kind) {
+                1 => {}
+                0 => {
+                    return Err(invalid(
+                        "node",
+                        format!("no `{name}` node: the run needs one (it {role})"),
+                    ));
+                }
+                n => {
+                    return Err(invalid(
+                        "node",
+                        format!("{n} `{name}` nodes: a run has exactly one (it {role})"),
+                    ));
+                }
+            }
+        }
+        for (kind, name) in [
+            (NodeKind::GapDetector, "gap-detector"),
+            (NodeKind::Batch, "batch"),
+            (NodeKind::Recorder, "recorder"),
+        ] {
+            if count(kind) > 1 {
+                return Err(invalid(
+                    "node",
+                    format!("{} `{name}` nodes: a run has at most one", count(kind)),
+                ));
+            }
+        }
+        let has = |k: NodeKind| count(k) > 0;
         if has(NodeKind::GapDetector) != has(NodeKind::Batch) {
             return Err(invalid(
                 "node",
@@ -636,15 +686,53 @@ impl Launch {
 mod tests {
     use super::*;
 
-    fn parse(text: &str) -> Result<Launch, LaunchError> {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("x.toml");
-        std::fs::write(&p, text).unwrap();
-        Launch::from_file(&p)
-    }
+    /// The nodes every run needs (a product needs a filter fed by both streams).
+    const NODES: &str = "[[node]]\nname = \"g\"\nkind = \"gyro-replay\"\n\
+        [[node]]\nname = \"s\"\nkind = \"star-replay\"\n\
+        [[node]]\nname = \"e\"\nkind = \"ekf\"\n\
+        [[node]]\nname = \"p\"\nkind = \"product\"\n";
 
+    /// A minimal launch file: further tables and `[source]` keys can be appended to it (its
+    /// nodes come at the end of the text that [`parse`] is given).
     const GOOD: &str =
         "name = \"t\"\nspeed = \"max\"\nout = \"o\"\n[source]\nscenario = \"s.toml\"\n";
+
+    fn parse(text: &str) -> Result<Launch, LaunchError> {
+        Launch::from_text(&format!("{text}\n{NODES}"), Path::new("dir/x.toml"))
+    }
+
+    #[test]
+    fn a_run_that_cannot_make_a_product_is_refused() {
+        let bare = |text: &str| {
+            Launch::from_text(text, Path::new("x.toml"))
+                .unwrap_err()
+                .to_string()
+        };
+        let e = bare(GOOD);
+        assert_eq!(
+            e,
+            "x.toml: key `node`: no `gyro-replay` node: the run needs one (it publishes the \
+             gyro stream)"
+        );
+        let e = bare(&format!(
+            "{GOOD}{}",
+            NODES.replace("kind = \"product\"", "kind = \"recorder\"")
+        ));
+        assert!(e.contains("no `product` node"), "{e}");
+        let e = bare(&format!(
+            "{GOOD}{NODES}[[node]]\nname = \"e2\"\nkind = \"ekf\"\n"
+        ));
+        assert!(e.contains("2 `ekf` nodes: a run has exactly one"), "{e}");
+        let e = bare(&format!(
+            "{GOOD}{NODES}[[node]]\nname = \"r1\"\nkind = \"recorder\"\n\
+             [[node]]\nname = \"r2\"\nkind = \"recorder\"\n"
+        ));
+        assert!(
+            e.contains("2 `recorder` nodes: a run has at most one"),
+            "{e}"
+        );
+        assert!(parse(GOOD).is_ok());
+    }
 
     #[test]
     fn launch_files_are_checked() {
@@ -693,7 +781,7 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("filter.states"), "{e}");
-        let lonely = GOOD.to_string() + "[[node]]\nname = \"g\"\nkind = \"gap-detector\"\n";
+        let lonely = GOOD.to_string() + "[[node]]\nname = \"gd\"\nkind = \"gap-detector\"\n";
         let e = parse(&lonely).unwrap_err().to_string();
         assert!(e.contains("go together"), "{e}");
         let node = |extra: &str| {
@@ -724,7 +812,7 @@ mod tests {
             assert!(e.contains(key), "{extra}: {e}");
         }
         let e = parse(
-            &(GOOD.to_string() + "[[node]]\nname = \"e\"\nkind = \"ekf\"\noptional = true\n"),
+            &(GOOD.to_string() + "[[node]]\nname = \"e9\"\nkind = \"ekf\"\noptional = true\n"),
         )
         .unwrap_err()
         .to_string();

@@ -280,7 +280,7 @@ proptest! {
         check_gyro(&all, &InputOptions::default());
         check_star(&all);
         let _ = Recording::from_reader(&all[..], Path::new("r.padrec"));
-        let _ = Recording::from_reader(&[&b"PADSREC\n\x01\0\0\0"[..], &bytes[..]].concat()[..], Path::new("r.padrec"));
+        let _ = Recording::from_reader(&[&b"PADSREC\n\x02\0\0\0"[..], &bytes[..]].concat()[..], Path::new("r.padrec"));
         let text = String::from_utf8_lossy(&bytes);
         let _ = parse_iso(&text, TimeSystem::Utc);
         let _ = parse_seconds(&text);

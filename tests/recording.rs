@@ -90,8 +90,8 @@ fn a_recording_of_another_version_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let run = recorded_run(dir.path());
     let mut bytes = std::fs::read(run.join("recording.padrec")).unwrap();
-    bytes[8..12].copy_from_slice(&2u32.to_le_bytes());
-    let other = dir.path().join("v2.padrec");
+    bytes[8..12].copy_from_slice(&3u32.to_le_bytes());
+    let other = dir.path().join("v3.padrec");
     std::fs::write(&other, &bytes).unwrap();
     let o = padstream_env(&[
         "replay",
@@ -102,7 +102,7 @@ fn a_recording_of_another_version_is_refused() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
     assert!(
-        stderr.contains("recording format version 2; this padstream reads version 1"),
+        stderr.contains("recording format version 3; this padstream reads version 2"),
         "{stderr}"
     );
     // A cut-off file says so too.
@@ -118,4 +118,37 @@ fn a_recording_of_another_version_is_refused() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
     assert!(stderr.contains("cut off"), "{stderr}");
+}
+
+/// One flipped bit in a recorded gyro sample (the case: it replayed with exit 0 and
+/// changed 3009 product rows) is refused before any node starts, naming the entry and its
+/// byte offset, and no product is written.
+#[test]
+fn a_flipped_bit_is_refused_naming_the_entry() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = recorded_run(dir.path());
+    let mut bytes = std::fs::read(run.join("recording.padrec")).unwrap();
+    // Frames after the 12-byte magic and version: length, CRC, payload.
+    let frame_len =
+        |at: usize| 8 + u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()) as usize;
+    let first = 12 + frame_len(12);
+    let second = first + frame_len(first);
+    // Entry 1 is the first recorded message; flip a bit in the middle of its payload.
+    bytes[first + 8 + (second - first - 8) / 2] ^= 0x04;
+    let bad = dir.path().join("flipped.padrec");
+    std::fs::write(&bad, &bytes).unwrap();
+    let out = dir.path().join("z");
+    let o = padstream_env(&[
+        "replay",
+        bad.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        stderr.contains(&format!("entry 1 at byte {first}: its checksum is")),
+        "{stderr}"
+    );
+    assert!(!out.join("product.csv").exists());
 }

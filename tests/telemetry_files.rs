@@ -145,6 +145,12 @@ fn bad_gyro(lines: &[String]) -> Vec<(usize, String, &'static str)> {
         (700, with(700, 1, "100.0"), "absurd_rate"),
         (800, with(800, 0, "2003-13-01T00:00:00Z"), "time"),
         (900, with(900, 4, "broken"), "status"),
+        // A line of a megabyte, with a valid record at its start: over the 64 KiB limit.
+        (
+            950,
+            format!("{}{}", with(950, 1, "1e-6"), " ".repeat(1 << 20)),
+            "oversize",
+        ),
     ]
 }
 
@@ -244,6 +250,10 @@ fn bad_records_are_reported_skipped_and_lose_nothing() {
     assert!(stderr.contains("time goes backwards"), "{stderr}");
     assert!(stderr.contains("above the limit of 1e0 rad/s"), "{stderr}");
     assert!(stderr.contains("truncated last line"), "{stderr}");
+    assert!(
+        stderr.contains("the line is longer than the record limit of 65536 bytes"),
+        "{stderr}"
+    );
     assert!(stderr.contains("column `qs`: quaternion norm"), "{stderr}");
     assert!(
         stderr.contains("column `sigma_cross`: sigma `0` is not positive"),
@@ -285,19 +295,74 @@ fn fail_policy_stops_at_the_first_bad_record() {
     );
     assert!(!bad.path().join("off/summary.json").exists());
 
-    // With recovery on, the bad record fails the run the same way twice: it is the data's
-    // failure, not the process's, and it is not retried again.
+    // Through the processes, even with recovery on, the launcher finds the bad record before
+    // any node starts: one message, no node, no recovery.
     let o = launched(
         &launch,
         &bad.path().join("on"),
         &["--on-bad-record", "fail", "--restart", "on-failure"],
     );
+    refused_before_any_node(&o, &want);
+}
+
+/// The launch failed with `want` said once, before any node started.
+fn refused_before_any_node(o: &Output, want: &str) {
     let stderr = String::from_utf8_lossy(&o.stderr);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(!o.status.success());
-    assert!(stderr.contains(&want), "{stderr}");
-    assert!(stderr.contains("gyro-replay"), "{stderr}");
-    assert_eq!(stdout.matches("recovering (restart").count(), 1, "{stdout}");
+    assert_eq!(stderr.matches(want).count(), 1, "{want}: {stderr}");
+    // Nodes log under their names and the launcher reports their counters; neither is there.
+    for node in ["gyro-replay", "star-replay", "ekf", "product"] {
+        assert!(!stderr.contains(node), "{node} ran: {stderr}");
+        assert!(!stdout.contains(node), "{node} ran: {stdout}");
+    }
+    assert!(!stdout.contains("recovering"), "{stdout}");
+}
+
+/// The silent successes and late errors: a missing file, a gyro file of a header
+/// only, one whose every record is rejected. Each is one message at once, through the
+/// launcher as offline.
+#[test]
+fn inputs_that_cannot_make_a_product_are_refused_at_once() {
+    let header_only = sample_dir(|l| l.truncate(first_data(l)), |_| {});
+    let all_bad = sample_dir(
+        |l| {
+            let d = first_data(l);
+            for i in d..l.len() {
+                l[i] = edited(l, i - d, 1, "NaN");
+            }
+        },
+        |_| {},
+    );
+    let missing = sample_dir(|_| {}, |_| {});
+    std::fs::remove_file(missing.path().join("star.csv")).unwrap();
+    let first_bad = {
+        let text = std::fs::read_to_string(all_bad.path().join("gyro.csv")).unwrap();
+        text.lines().position(|l| l.contains("NaN")).unwrap() + 1
+    };
+    for (dir, want) in [
+        (
+            &header_only,
+            "gyro.csv: no record accepted: the file has no data lines".to_string(),
+        ),
+        (
+            &all_bad,
+            format!(
+                "data lines were rejected; the first: {}:{first_bad}: column `x`: `NaN` is not finite",
+                all_bad.path().join("gyro.csv").display()
+            ),
+        ),
+        (&missing, "star.csv: No such file or directory".to_string()),
+    ] {
+        let launch = launch_file(dir.path());
+        let o = launched(&launch, &dir.path().join("on"), &[]);
+        refused_before_any_node(&o, &want);
+        let o = offline(&launch, &dir.path().join("off"), &[]);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success());
+        assert!(stderr.contains(&want), "{want}: {stderr}");
+        assert!(!dir.path().join("off/product.csv").exists());
+    }
 }
 
 #[test]

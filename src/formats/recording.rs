@@ -6,15 +6,19 @@
 //! ```text
 //! b"PADSREC\n"          8 bytes: what the file is
 //! version               u32 little-endian: RECORDING_VERSION (checked before anything else)
-//! Header                the launch file (path and text), the epoch, the topics and the
-//!                       message type name of each (padstream/GyroSample/v1 …)
-//! Entry::Message …      topic index + message, in the order the recorder received them
-//! Entry::Footer         per-topic message counts: a file without it was cut off
+//! entry 0 … entry n     each framed: length (u32 LE), CRC-32 of the payload (u32 LE), payload
+//!   entry 0             the Header: the launch file (path and text), the epoch, the topics and
+//!                       the message type name of each (padstream/GyroSample/v1 …)
+//!   Entry::Message …    topic index + message, in the order the recorder received them
+//!   Entry::Footer       per-topic message counts and the SHA-256 of every byte before the
+//!                       footer's frame: a file without it was cut off
 //! ```
 //!
 //! Recordings come from elsewhere and are untrusted: a wrong magic, another format version, a
-//! topic whose message type changed, an entry over 1 MiB, a message on the wrong topic, a
-//! missing or disagreeing footer are each refused with a message saying which.
+//! topic whose message type changed, an entry over 1 MiB, a damaged entry (its checksum), a
+//! message on the wrong topic, a missing or disagreeing footer, entries reordered or spliced
+//! in from another recording (the digest) are each refused with a sentence naming the entry
+//! and its byte offset.
 
 use std::fs::File;
 use std::io::{self, BufReader, BufWriter, Read, Write};
@@ -23,13 +27,17 @@ use std::path::{Path, PathBuf};
 use padstream_messages::topics::{Stream, Topic};
 use padstream_messages::wire::{self, type_name};
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 
 /// The first bytes of a recording.
 pub const MAGIC: &[u8; 8] = b"PADSREC\n";
-/// The format version this build writes and reads.
-pub const RECORDING_VERSION: u32 = 1;
+/// The format version this build writes and reads (2: framed entries with checksums, the
+/// digest in the footer).
+pub const RECORDING_VERSION: u32 = 2;
 /// The largest entry a reader accepts (a spliced chunk is ~14 kB).
 const ENTRY_LIMIT: usize = 1 << 20;
+/// Bytes of an entry's frame before its payload: length and CRC-32.
+const FRAME_HEAD: usize = 8;
 
 fn config() -> impl bincode::config::Config {
     bincode::config::standard().with_limit::<ENTRY_LIMIT>()
@@ -47,7 +55,7 @@ pub enum RecordingError {
         source: io::Error,
     },
     /// Not a padstream recording.
-    #[error("{file}: not a padstream recording (no `PADSREC` header)")]
+    #[error("{file}: not a padstream recording (it does not begin with `PADSREC`)")]
     NotARecording {
         /// The file.
         file: PathBuf,
@@ -76,16 +84,36 @@ pub enum RecordingError {
         /// This build's.
         current: String,
     },
-    /// An entry that cannot be decoded, or does not fit the header.
-    #[error("{file}: entry {entry}: {reason}")]
+    /// An entry that is damaged, cannot be decoded, or does not fit the header.
+    #[error("{file}: entry {entry} at byte {offset}: {reason}")]
     Corrupt {
         /// The file.
         file: PathBuf,
         /// Index of the entry (0 = the header).
         entry: u64,
-        /// What is wrong.
+        /// Byte offset of the entry's frame in the file.
+        offset: u64,
+        /// What is wrong, as a sentence.
         reason: String,
     },
+}
+
+/// A sentence for a payload that passed its checksum and still does not decode: a writer of
+/// another build, or a bug (bincode's own messages are Debug dumps).
+fn undecodable(e: &bincode::error::DecodeError) -> String {
+    use bincode::error::DecodeError as D;
+    let why = match e {
+        D::UnexpectedEnd { .. } => "it ends before its last field".to_string(),
+        D::LimitExceeded => "it declares more than the 1 MiB an entry may hold".to_string(),
+        D::UnexpectedVariant { found, .. } => {
+            format!("it names variant {found}, which no type here has")
+        }
+        D::Utf8 { .. } => "a text field is not UTF-8".to_string(),
+        D::InvalidBooleanValue(v) => format!("a boolean field holds {v}"),
+        D::OutsideUsizeRange(v) => format!("a length of {v} does not fit this machine"),
+        other => format!("the codec says {other}"),
+    };
+    format!("its bytes do not decode as a recording entry: {why}")
 }
 
 /// One recorded message.
@@ -171,7 +199,7 @@ pub struct Header {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 enum Entry {
     Message { topic: u16, message: Message },
-    Footer { counts: Vec<u64> },
+    Footer { counts: Vec<u64>, digest: [u8; 32] },
 }
 
 /// Writes a recording.
@@ -181,6 +209,9 @@ pub struct Recorder {
     path: PathBuf,
     topics: usize,
     counts: Vec<u64>,
+    /// Every byte written so far: the footer's digest.
+    digest: Sha256,
+    payload: Vec<u8>,
 }
 
 impl Recorder {
@@ -193,35 +224,62 @@ impl Recorder {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
-        let mut out = BufWriter::with_capacity(1 << 20, File::create(path).map_err(io)?);
-        out.write_all(MAGIC).map_err(io)?;
-        out.write_all(&RECORDING_VERSION.to_le_bytes())
-            .map_err(io)?;
+        let out = BufWriter::with_capacity(1 << 20, File::create(path).map_err(io)?);
         let mut r = Recorder {
             out,
             path: path.to_path_buf(),
             topics: header.topics.len(),
             counts: vec![0; header.topics.len()],
+            digest: Sha256::new(),
+            payload: Vec::new(),
         };
-        r.encode(header)?;
+        r.write(MAGIC)?;
+        r.write(&RECORDING_VERSION.to_le_bytes())?;
+        r.frame(header)?;
         Ok(r)
     }
 
-    fn encode<T: Serialize>(&mut self, value: &T) -> Result<(), RecordingError> {
-        bincode::serde::encode_into_std_write(value, &mut self.out, config()).map_err(|e| {
-            RecordingError::Io {
+    fn write(&mut self, bytes: &[u8]) -> Result<(), RecordingError> {
+        self.digest.update(bytes);
+        self.out
+            .write_all(bytes)
+            .map_err(|source| RecordingError::Io {
                 file: self.path.clone(),
-                source: io::Error::other(e.to_string()),
+                source,
+            })
+    }
+
+    /// Writes `value` as one framed entry.
+    fn frame<T: Serialize>(&mut self, value: &T) -> Result<(), RecordingError> {
+        let mut payload = std::mem::take(&mut self.payload);
+        payload.clear();
+        let encoded = bincode::serde::encode_into_std_write(value, &mut payload, config());
+        let result = match encoded {
+            Err(e) => Err(RecordingError::Io {
+                file: self.path.clone(),
+                source: io::Error::other(format!("an entry could not be encoded: {e}")),
+            }),
+            // The limit is the reader's: an entry it would refuse is not written.
+            Ok(n) if n > ENTRY_LIMIT => Err(RecordingError::Io {
+                file: self.path.clone(),
+                source: io::Error::other(format!("an entry of {n} bytes is over the 1 MiB limit")),
+            }),
+            Ok(n) => {
+                let mut head = [0u8; FRAME_HEAD];
+                head[..4].copy_from_slice(&(n as u32).to_le_bytes());
+                head[4..].copy_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+                self.write(&head).and_then(|()| self.write(&payload))
             }
-        })?;
-        Ok(())
+        };
+        self.payload = payload;
+        result
     }
 
     /// Appends a message received on topic `topic` (an index into the header's topics).
     pub fn record(&mut self, topic: usize, message: Message) -> Result<(), RecordingError> {
         debug_assert!(topic < self.topics);
         self.counts[topic] += 1;
-        self.encode(&Entry::Message {
+        self.frame(&Entry::Message {
             topic: topic as u16,
             message,
         })
@@ -230,8 +288,10 @@ impl Recorder {
     /// Writes the footer and closes the file; returns the per-topic counts.
     pub fn finish(mut self) -> Result<Vec<u64>, RecordingError> {
         let counts = self.counts.clone();
-        self.encode(&Entry::Footer {
+        let digest = self.digest.clone().finalize().into();
+        self.frame(&Entry::Footer {
             counts: counts.clone(),
+            digest,
         })?;
         self.out.flush().map_err(|source| RecordingError::Io {
             file: self.path.clone(),
@@ -241,27 +301,141 @@ impl Recorder {
     }
 }
 
-/// Checks the magic, the version and the topics' message types, and returns the header.
-fn read_header(r: &mut impl Read, file: &Path) -> Result<Header, RecordingError> {
-    let file = file.to_path_buf();
-    let mut magic = [0u8; 8];
-    let mut version = [0u8; 4];
-    if r.read_exact(&mut magic).is_err() || &magic != MAGIC {
-        return Err(RecordingError::NotARecording { file });
+/// Reads the framed entries of a recording, checking each one's length and checksum and
+/// hashing every byte for the footer's digest.
+struct EntryReader<R> {
+    r: R,
+    file: PathBuf,
+    offset: u64,
+    entry: u64,
+    digest: Sha256,
+    payload: Vec<u8>,
+}
+
+/// What a frame read found.
+enum Frame {
+    /// The payload of entry `entry` at byte `offset`.
+    Entry,
+    /// The file ended exactly before a frame.
+    End,
+}
+
+impl<R: Read> EntryReader<R> {
+    fn corrupt(&self, reason: impl Into<String>) -> RecordingError {
+        RecordingError::Corrupt {
+            file: self.file.clone(),
+            entry: self.entry,
+            offset: self.offset,
+            reason: reason.into(),
+        }
     }
-    r.read_exact(&mut version)
-        .map_err(|_| RecordingError::NotARecording { file: file.clone() })?;
-    let found = u32::from_le_bytes(version);
-    if found != RECORDING_VERSION {
-        return Err(RecordingError::Version { file, found });
+
+    /// Fills `buf` from the file: `None` when it is full, `Some(n)` when the file ended after
+    /// `n` bytes of it.
+    fn fill(&mut self, buf: &mut [u8]) -> Result<Option<usize>, RecordingError> {
+        let mut got = 0;
+        while got < buf.len() {
+            match self.r.read(&mut buf[got..]) {
+                Ok(0) => return Ok(Some(got)),
+                Ok(n) => got += n,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(source) => {
+                    return Err(RecordingError::Io {
+                        file: self.file.clone(),
+                        source,
+                    });
+                }
+            }
+        }
+        Ok(None)
     }
-    let corrupt = |entry: u64, reason: String| RecordingError::Corrupt {
-        file: file.clone(),
-        entry,
-        reason,
+
+    /// Reads the next frame into `self.payload`.
+    fn next_frame(&mut self) -> Result<Frame, RecordingError> {
+        let cut = "the file ends inside this entry: the recording was cut off";
+        let mut head = [0u8; FRAME_HEAD];
+        match self.fill(&mut head)? {
+            None => {}
+            Some(0) => return Ok(Frame::End),
+            Some(_) => return Err(self.corrupt(cut)),
+        }
+        let len = u32::from_le_bytes([head[0], head[1], head[2], head[3]]) as usize;
+        let crc = u32::from_le_bytes([head[4], head[5], head[6], head[7]]);
+        if len > ENTRY_LIMIT {
+            return Err(self.corrupt(format!(
+                "its length field says {len} bytes, over the 1 MiB an entry may hold: the \
+                 entry is damaged"
+            )));
+        }
+        let mut payload = std::mem::take(&mut self.payload);
+        payload.resize(len, 0);
+        let short = self.fill(&mut payload)?;
+        self.payload = payload;
+        if short.is_some() {
+            return Err(self.corrupt(cut));
+        }
+        let found = crc32fast::hash(&self.payload);
+        if found != crc {
+            return Err(self.corrupt(format!(
+                "its checksum is {found:08x}, the file says {crc:08x}: the entry is damaged"
+            )));
+        }
+        self.digest.update(head);
+        self.digest.update(&self.payload);
+        Ok(Frame::Entry)
+    }
+
+    /// Decodes the payload just read.
+    fn decode<T: serde::de::DeserializeOwned>(&self) -> Result<T, RecordingError> {
+        let (value, used) = bincode::serde::decode_from_slice(&self.payload, config())
+            .map_err(|e| self.corrupt(undecodable(&e)))?;
+        if used != self.payload.len() {
+            return Err(self.corrupt(format!(
+                "its payload has {} bytes after the entry",
+                self.payload.len() - used
+            )));
+        }
+        Ok(value)
+    }
+
+    /// Moves past the entry just read.
+    fn advance(&mut self) {
+        self.offset += (FRAME_HEAD + self.payload.len()) as u64;
+        self.entry += 1;
+    }
+}
+
+/// Checks the magic, the version and the topics' message types, and returns the header with
+/// the reader positioned after it.
+fn read_header<R: Read>(r: R, file: &Path) -> Result<(Header, EntryReader<R>), RecordingError> {
+    let mut e = EntryReader {
+        r,
+        file: file.to_path_buf(),
+        offset: 0,
+        entry: 0,
+        digest: Sha256::new(),
+        payload: Vec::new(),
     };
-    let header: Header = bincode::serde::decode_from_std_read(r, config())
-        .map_err(|e| corrupt(0, format!("header: {e}")))?;
+    let not = || RecordingError::NotARecording {
+        file: file.to_path_buf(),
+    };
+    let mut start = [0u8; 12];
+    if e.fill(&mut start)?.is_some() || &start[..8] != MAGIC {
+        return Err(not());
+    }
+    let found = u32::from_le_bytes([start[8], start[9], start[10], start[11]]);
+    if found != RECORDING_VERSION {
+        return Err(RecordingError::Version {
+            file: file.to_path_buf(),
+            found,
+        });
+    }
+    e.digest.update(start);
+    e.offset = start.len() as u64;
+    if let Frame::End = e.next_frame()? {
+        return Err(e.corrupt("the file ends before its header: the recording was cut off"));
+    }
+    let header: Header = e.decode()?;
     let current: Vec<(String, &str)> = recorded_topics(true)
         .into_iter()
         .map(|(t, n)| (t.suffix().to_string(), n))
@@ -271,16 +445,22 @@ fn read_header(r: &mut impl Read, file: &Path) -> Result<Header, RecordingError>
             Some((_, now)) if now == recorded => {}
             Some((_, now)) => {
                 return Err(RecordingError::MessageType {
-                    file,
+                    file: file.to_path_buf(),
                     topic: topic.clone(),
                     recorded: recorded.clone(),
                     current: now.to_string(),
                 });
             }
-            None => return Err(corrupt(0, format!("unknown topic `{topic}`"))),
+            None => {
+                return Err(e.corrupt(format!(
+                    "the header names topic `{}`, which this padstream does not have",
+                    topic.escape_debug()
+                )));
+            }
         }
     }
-    Ok(header)
+    e.advance();
+    Ok((header, e))
 }
 
 /// A recording read back whole.
@@ -309,71 +489,66 @@ impl Recording {
             file: path.to_path_buf(),
             source,
         })?;
-        read_header(&mut BufReader::new(f), path)
+        read_header(BufReader::new(f), path).map(|(h, _)| h)
     }
 
     /// Reads a recording from `r`; `file` names it in errors.
-    pub fn from_reader(mut r: impl Read, file: &Path) -> Result<Recording, RecordingError> {
-        let header = read_header(&mut r, file)?;
-        let file = file.to_path_buf();
-        let corrupt = |entry: u64, reason: String| RecordingError::Corrupt {
-            file: file.clone(),
-            entry,
-            reason,
-        };
+    pub fn from_reader(r: impl Read, file: &Path) -> Result<Recording, RecordingError> {
+        let (header, mut e) = read_header(r, file)?;
         let mut messages = Vec::new();
         let mut counts = vec![0u64; header.topics.len()];
-        for entry in 1u64.. {
-            let e: Entry = bincode::serde::decode_from_std_read(&mut r, config()).map_err(|e| {
-                let cut = matches!(&e, bincode::error::DecodeError::Io { inner, .. }
-                    if inner.kind() == io::ErrorKind::UnexpectedEof);
-                if cut {
-                    corrupt(
-                        entry,
-                        "the file ends without its footer: the recording was cut off".into(),
-                    )
-                } else {
-                    corrupt(entry, e.to_string())
-                }
-            })?;
-            match e {
+        loop {
+            // The digest covers every byte before the footer's frame.
+            let before = e.digest.clone();
+            if let Frame::End = e.next_frame()? {
+                return Err(e.corrupt(
+                    "the file ends where an entry should begin, without its footer: the \
+                     recording was cut off",
+                ));
+            }
+            match e.decode::<Entry>()? {
                 Entry::Message { topic, message } => {
                     let t = topic as usize;
                     let Some((name, ty)) = header.topics.get(t) else {
-                        return Err(corrupt(
-                            entry,
-                            format!("topic index {t} is not in the header"),
-                        ));
+                        return Err(e.corrupt(format!(
+                            "a message on topic index {t}, which the header does not have"
+                        )));
                     };
                     if message.type_name() != ty {
-                        return Err(corrupt(
-                            entry,
-                            format!("a {} message on topic `{name}` ({ty})", message.type_name()),
-                        ));
+                        return Err(e.corrupt(format!(
+                            "a {} message on topic `{name}`, which carries {ty}",
+                            message.type_name()
+                        )));
                     }
                     counts[t] += 1;
                     messages.push((t, message));
                 }
-                Entry::Footer { counts: footer } => {
+                Entry::Footer {
+                    counts: footer,
+                    digest,
+                } => {
                     if footer != counts {
-                        return Err(corrupt(
-                            entry,
-                            format!(
-                                "the footer counts {footer:?} messages per topic, the file holds {counts:?}"
-                            ),
+                        return Err(e.corrupt(format!(
+                            "the footer counts {footer:?} messages per topic; the file holds \
+                             {counts:?}"
+                        )));
+                    }
+                    let found: [u8; 32] = before.finalize().into();
+                    if found != digest {
+                        return Err(e.corrupt(
+                            "the footer's digest does not match the bytes before it: entries \
+                             were reordered, dropped or taken from another recording",
                         ));
                     }
+                    e.advance();
                     let mut rest = [0u8; 1];
-                    if r.read(&mut rest).map_err(|source| RecordingError::Io {
-                        file: file.clone(),
-                        source,
-                    })? != 0
-                    {
-                        return Err(corrupt(entry + 1, "bytes after the footer".into()));
+                    if e.fill(&mut rest)?.is_none() {
+                        return Err(e.corrupt("bytes follow the footer: the file was appended to"));
                     }
                     break;
                 }
             }
+            e.advance();
         }
         Ok(Recording { header, messages })
     }
@@ -482,6 +657,18 @@ mod tests {
         assert_eq!(back.gyro().len(), 1);
     }
 
+    /// Byte offsets of the frames of `bytes`, the header's first.
+    fn frames(bytes: &[u8]) -> Vec<usize> {
+        let mut at = 12;
+        let mut out = Vec::new();
+        while at < bytes.len() {
+            out.push(at);
+            let len = u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()) as usize;
+            at += FRAME_HEAD + len;
+        }
+        out
+    }
+
     #[test]
     fn damaged_recordings_say_what_is_wrong() {
         let dir = tempfile::tempdir().unwrap();
@@ -494,24 +681,77 @@ mod tests {
                 .to_string();
             assert!(e.contains(want), "{want}: {e}");
         };
-        let mut v2 = good.clone();
-        v2[8..12].copy_from_slice(&2u32.to_le_bytes());
+        let at = frames(&good);
+        assert_eq!(at.len(), 6, "header, four messages, footer");
+        let mut v1 = good.clone();
+        v1[8..12].copy_from_slice(&1u32.to_le_bytes());
         check(
-            &v2,
-            "recording format version 2; this padstream reads version 1",
+            &v1,
+            "recording format version 1; this padstream reads version 2",
         );
         check(b"CSV,1,2\n", "not a padstream recording");
-        check(&good[..good.len() - 3], "cut off");
+        check(&good[..5], "not a padstream recording");
+        check(&good[..good.len() - 3], "entry 5 at byte");
+        check(&good[..good.len() - 3], "the recording was cut off");
+        check(
+            &good[..at[5]],
+            &format!(
+                "entry 5 at byte {}: the file ends where an entry should begin",
+                at[5]
+            ),
+        );
         let mut extra = good.clone();
         extra.push(0);
-        check(&extra, "bytes after the footer");
-        // The gyro topic's type renamed: a build that changed the message refuses the file.
-        let at = good
+        check(&extra, "bytes follow the footer");
+        // One flipped bit in the gyro sample's payload: its checksum names it.
+        let mut flipped = good.clone();
+        flipped[at[1] + FRAME_HEAD + 6] ^= 0x10;
+        check(
+            &flipped,
+            &format!("r.padrec: entry 1 at byte {}: its checksum is", at[1]),
+        );
+        check(&flipped, "the entry is damaged");
+        // A damaged length field.
+        let mut long = good.clone();
+        long[at[2] + 3] = 0x7f;
+        check(
+            &long,
+            &format!("entry 2 at byte {}: its length field says", at[2]),
+        );
+        // Two whole entries swapped: each passes its checksum, the digest does not.
+        let (a, b, c) = (at[1], at[2], at[3]);
+        let mut swapped = good[..a].to_vec();
+        swapped.extend_from_slice(&good[b..c]);
+        swapped.extend_from_slice(&good[a..b]);
+        swapped.extend_from_slice(&good[c..]);
+        check(&swapped, "the footer's digest does not match");
+        // The gyro topic's type renamed (and the header's checksum made to fit): a build that
+        // changed the message refuses the file.
+        let name = good
             .windows(23)
             .position(|w| w == b"padstream/GyroSample/v1")
             .unwrap();
         let mut changed = good.clone();
-        changed[at + 22] = b'9';
+        changed[name + 22] = b'9';
+        let len = u32::from_le_bytes(changed[12..16].try_into().unwrap()) as usize;
+        let crc = crc32fast::hash(&changed[20..20 + len]);
+        changed[16..20].copy_from_slice(&crc.to_le_bytes());
         check(&changed, "was recorded as `padstream/GyroSample/v9`");
+    }
+
+    #[test]
+    fn the_codec_errors_are_sentences() {
+        use bincode::error::DecodeError as D;
+        for (e, want) in [
+            (D::LimitExceeded, "more than the 1 MiB"),
+            (D::InvalidBooleanValue(7), "a boolean field holds 7"),
+            (
+                D::UnexpectedEnd { additional: 3 },
+                "it ends before its last field",
+            ),
+        ] {
+            let s = undecodable(&e);
+            assert!(s.contains(want) && !s.contains('{'), "{s}");
+        }
     }
 }

@@ -149,6 +149,54 @@ pub fn load_source_reported(
     ))
 }
 
+/// Checks every input of a launch file's source as its nodes will read it, before any of them
+/// starts, so that a bad input is one clear message at once rather than one per node after
+/// they have started: a scenario is parsed and configured (not simulated); telemetry files
+/// are read whole under the launch's policy (quietly: a rejected record is the nodes' to log,
+/// but under `fail` it is the error here); a recording is read and its checksums and digest
+/// checked. Returns what was checked, for the log.
+pub fn check_source(launch: &Launch) -> Result<String, RunError> {
+    match &launch.source {
+        Source::Scenario(path) => {
+            scenario_file(launch, path)?.sim_config()?;
+            Ok(format!("scenario {}", path.display()))
+        }
+        Source::Recording(path) => {
+            let r = Recording::read(path)?;
+            Ok(format!(
+                "recording {} ({} messages)",
+                path.display(),
+                r.messages.len()
+            ))
+        }
+        Source::Files(paths) => {
+            let quiet = InputOptions {
+                owned: FilesOwned::Nothing,
+                ..launch.input
+            };
+            let d = read_telemetry_files(paths, &quiet)?;
+            if launch.input.on_bad_record == crate::formats::validation::OnBadRecord::Fail
+                && let Some((report, bad)) = d
+                    .inputs
+                    .iter()
+                    .find_map(|r| r.first.first().map(|b| (r, b)))
+            {
+                return Err(RunError::Read(ReadError::Format {
+                    file: report.file.clone(),
+                    line: bad.line,
+                    column: bad.column.clone(),
+                    reason: bad.reason.clone(),
+                }));
+            }
+            Ok(d.inputs
+                .iter()
+                .map(|r| r.to_string())
+                .collect::<Vec<_>>()
+                .join("; "))
+        }
+    }
+}
+
 /// The epoch label of a launch file's source (TAI), without simulating it: the scenario's
 /// `epoch`, or the gyro file's.
 pub fn source_epoch(launch: &Launch) -> Result<String, RunError> {

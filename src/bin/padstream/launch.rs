@@ -120,11 +120,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let mut nodes = launch.nodes.clone();
-    if nodes.is_empty() {
-        bail!("{}: the launch file has no [[node]]", args.launch.display());
-    }
     nodes.sort_by_key(|n| start_order(n.kind));
     supervise::locate_all(&nodes)?;
+    // A missing or bad input is found here, once, before any node starts.
+    let checked = padstream::nodes::one_process::check_source(&launch)?;
+    tracing::info!(inputs = %checked, "inputs checked");
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
