@@ -174,8 +174,9 @@ fn bad_launch_files_are_named() {
     std::fs::write(
         &missing,
         format!(
-            "name = \"m\"\nspeed = \"max\"\nout = \"{}\"\n[source]\nscenario = \"nope.toml\"\n",
-            out.display()
+            "name = \"m\"\nspeed = \"max\"\nout = \"{}\"\n[source]\nscenario = \"nope.toml\"\n{}",
+            out.display(),
+            common::SPLICING_NODES
         ),
     )
     .unwrap();
