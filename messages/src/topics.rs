@@ -201,6 +201,38 @@ pub fn remove_run_resources(prefix: &RunPrefix) -> usize {
         .count()
 }
 
+/// Makes every shared-memory object of run `prefix` owner-only, creating first the one that
+/// iceoryx2 makes world-readable and -writable (its node counter `…global_mgmt`, created with
+/// global access by the first node of a prefix). The launcher calls this before it starts any
+/// node of the run, so that object is never open to other users while the run uses it; every
+/// other object of a run is owner-only from its creation. Returns how many were changed.
+pub fn claim_run_resources(prefix: &RunPrefix) -> Result<usize, String> {
+    use std::os::unix::fs::PermissionsExt as _;
+    let cfg = run_config(prefix)?;
+    // Creating (and dropping) a node creates the counter; it outlives the node.
+    drop(
+        iceoryx2::prelude::NodeBuilder::new()
+            .config(&cfg)
+            .create::<iceoryx2::prelude::ipc::Service>()
+            .map_err(|e| format!("creating the run's first bus node: {e:?}"))?,
+    );
+    let start = prefix.resource_prefix();
+    let entries = std::fs::read_dir("/dev/shm").map_err(|e| format!("listing /dev/shm: {e}"))?;
+    let mut changed = 0;
+    for e in entries.flatten() {
+        if !e.file_name().to_string_lossy().starts_with(&start) {
+            continue;
+        }
+        let Ok(meta) = e.metadata() else { continue };
+        if meta.permissions().mode() & 0o077 != 0 {
+            std::fs::set_permissions(e.path(), std::fs::Permissions::from_mode(0o600))
+                .map_err(|err| format!("{}: {err}", e.path().display()))?;
+            changed += 1;
+        }
+    }
+    Ok(changed)
+}
+
 /// The iceoryx2 configuration of run `prefix`: its shared-memory names start with
 /// [`RunPrefix::resource_prefix`], so runs cannot see (or clean up) each other's resources.
 pub fn run_config(prefix: &RunPrefix) -> Result<iceoryx2::config::Config, String> {

@@ -33,6 +33,10 @@ pub struct Blocked {
     pub service: String,
     /// The consumer node whose queue is full (`?` if the producer could not tell).
     pub consumer: String,
+    /// The consumer is a port the run did not start: the producer's bus drops it when it has
+    /// taken nothing for the stall timeout, so the wait is bounded and no node is to blame.
+    #[serde(default)]
+    pub foreign: bool,
 }
 
 /// One health report, as a node prints it: `{"health": {…}}`.
@@ -90,6 +94,9 @@ struct Watched {
     heard: Instant,
     last: Option<HealthReport>,
     blocked_since: Option<Instant>,
+    /// When it last said it was busy or blocked itself: its producers' wait counts from then,
+    /// since a report is up to a heartbeat old when the excuse ends.
+    excused_at: Option<Instant>,
 }
 
 /// The health of a run's nodes.
@@ -111,6 +118,7 @@ impl Watch {
                     heard: now,
                     last: None,
                     blocked_since: None,
+                    excused_at: None,
                 })
                 .collect(),
         }
@@ -130,6 +138,9 @@ impl Watch {
             (Some(b), Some(was)) if b == was => w.blocked_since.or(Some(now)),
             (Some(_), _) => Some(now),
         };
+        if r.busy || r.blocked_on.is_some() {
+            w.excused_at = Some(now);
+        }
         w.last = Some(r);
     }
 
@@ -172,7 +183,7 @@ impl Watch {
                 continue;
             };
             let waited = now.saturating_duration_since(since);
-            if waited <= WAITED_ON {
+            if waited <= WAITED_ON || b.foreign {
                 continue;
             }
             let consumer = self
@@ -184,8 +195,13 @@ impl Watch {
             let excused = consumer
                 .and_then(|c| self.nodes[c].last.as_ref())
                 .is_some_and(|l| l.busy || l.blocked_on.is_some());
+            // The consumer is to blame only from the end of its own excuse.
+            let since = consumer
+                .and_then(|c| self.nodes[c].excused_at)
+                .map_or(since, |e| e.max(since));
             match consumer {
                 Some(_) if excused => {}
+                Some(_) if now.saturating_duration_since(since) <= WAITED_ON => {}
                 Some(c) => add(Stall {
                     node: c,
                     since,
@@ -230,6 +246,7 @@ mod tests {
             busy,
             ended: false,
             blocked_on: blocked.map(|(s, c)| Blocked {
+                foreign: false,
                 service: s.into(),
                 consumer: c.into(),
             }),
@@ -336,5 +353,42 @@ mod tests {
         assert_eq!(s.len(), 1);
         assert_eq!(s[0].node, 0);
         assert!(s[0].why.contains("not a node of the run"), "{}", s[0].why);
+    }
+
+    /// A consumer that was excused (busy, or itself blocked) is blamed only after taking
+    /// nothing for `WAITED_ON` past the end of its excuse, however long its producer has been
+    /// waiting (its producer's report is up to a heartbeat stale); a wait on a foreign
+    /// consumer, which the producer's bus drops, blames nobody.
+    #[test]
+    fn blame_counts_from_the_end_of_an_excuse() {
+        let t0 = Instant::now();
+        let step = Duration::from_millis(250);
+        let mut w = Watch::new(&names(), t0);
+        let mut foreign = report("ekf", Some(("r/attitude/ekf", "intruder")), false);
+        if let Some(b) = foreign.blocked_on.as_mut() {
+            b.foreign = true;
+        }
+        for k in 0..=16 {
+            let t = t0 + step * k;
+            w.report(0, report("gyro-replay", Some(("r/gyro", "ekf")), false), t);
+            // Blocked on the foreign subscriber for 3 s, then free.
+            let ekf = if k < 12 {
+                foreign.clone()
+            } else {
+                report("ekf", None, false)
+            };
+            w.report(1, ekf, t);
+            w.report(2, report("product", None, false), t);
+            // The excuse ended at k = 11: no blame until 2 s (k = 19) after.
+            let stalls = w.stalls(t);
+            assert!(stalls.is_empty(), "{k}: {stalls:?}");
+        }
+        let t = t0 + step * 20;
+        w.report(0, report("gyro-replay", Some(("r/gyro", "ekf")), false), t);
+        w.report(1, report("ekf", None, false), t);
+        w.report(2, report("product", None, false), t);
+        let s = w.stalls(t);
+        assert_eq!(s.len(), 1, "{s:?}");
+        assert_eq!((s[0].node, s[0].since), (1, t0 + step * 11));
     }
 }

@@ -37,8 +37,23 @@ pub(crate) struct Shared {
     progress_ns: AtomicI64,
     busy: AtomicBool,
     ended: AtomicBool,
-    /// The service a send is blocked on and the consumer whose queue is full, if any.
-    pub(crate) blocked_on: Mutex<Option<(String, String)>>,
+    /// The service a send is blocked on, the consumer whose queue is full, and whether that
+    /// consumer is foreign (not started by the run), if a send is blocked.
+    pub(crate) blocked_on: Mutex<Option<(String, String, bool)>>,
+}
+
+/// `text` as the inside of a JSON string.
+fn json_escape(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if (c as u32) < 0x20 => out.push_str(&format!("\\u{:04x}", c as u32)),
+            c => out.push(c),
+        }
+    }
+    out
 }
 
 /// The main loop's handle on its node's health reports (cheap to clone).
@@ -93,24 +108,28 @@ impl Health {
         self.0.ended.store(true, Ordering::Relaxed);
     }
 
-    /// A send waits on `(service, consumer)`, or no longer waits.
-    pub(crate) fn blocked(&self, on: Option<(&str, &str)>) {
+    /// A send waits on `(service, consumer)`, which is `foreign` or the run's, or no longer
+    /// waits.
+    pub(crate) fn blocked(&self, on: Option<(&str, &str)>, foreign: bool) {
         if let Ok(mut b) = self.0.blocked_on.lock() {
-            *b = on.map(|(s, c)| (s.to_string(), c.to_string()));
+            *b = on.map(|(s, c)| (s.to_string(), c.to_string(), foreign));
         }
     }
 
     fn line(&self, name: &str, seq: u64) -> String {
         let s = &self.0;
         let progress = s.progress_ns.load(Ordering::Relaxed);
-        let blocked = s
-            .blocked_on
-            .lock()
-            .ok()
-            .and_then(|b| b.clone())
-            .map_or("null".to_string(), |(s, c)| {
-                format!("{{\"service\":\"{s}\",\"consumer\":\"{c}\"}}")
-            });
+        let blocked = s.blocked_on.lock().ok().and_then(|b| b.clone()).map_or(
+            "null".to_string(),
+            |(s, c, foreign)| {
+                // A foreign consumer's port name is anyone's text: escaped.
+                format!(
+                    "{{\"service\":\"{}\",\"consumer\":\"{}\",\"foreign\":{foreign}}}",
+                    json_escape(&s),
+                    json_escape(&c)
+                )
+            },
+        );
         format!(
             "{{\"health\":{{\"node\":\"{name}\",\"seq\":{seq},\"received\":{},\"rejected\":{},\
              \"dropped\":{},\"published\":{},\"progress_ns\":{},\"busy\":{},\"ended\":{},\

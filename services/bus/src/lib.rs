@@ -10,6 +10,7 @@
 
 pub mod args;
 pub mod health;
+pub mod membership;
 pub mod replay;
 pub mod rpc;
 pub mod sensors;
@@ -29,6 +30,8 @@ use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use padstream_messages::topics::{RunPrefix, Topic, qos};
+
+use crate::membership::{Membership, Verdict};
 
 /// Why a bus operation failed; each names the service.
 #[derive(Debug, thiserror::Error)]
@@ -124,6 +127,8 @@ pub struct Bus {
     health: Health,
     /// How long a send waits for a full subscriber.
     pub(crate) patience: Duration,
+    /// Which ports on the run's services the run started.
+    membership: std::sync::Arc<Membership>,
 }
 
 impl Debug for Bus {
@@ -143,13 +148,17 @@ pub struct Sender<T: Debug + ZeroCopySend + 'static> {
     health: Health,
     /// Set by the backpressure handler: the port id of the subscriber a send waits on.
     stuck: std::sync::Arc<std::sync::Mutex<Option<u128>>>,
-    /// The connected subscribers' port ids and names, for the handler to say whom it waits on.
+    /// The connected subscribers, for the handler to say whom it waits on.
     consumers: Consumers,
+    /// Foreign subscribers the handler has dropped, not yet warned of.
+    newly_dropped: std::sync::Arc<std::sync::Mutex<Vec<u128>>>,
     patience: Duration,
+    membership: std::sync::Arc<Membership>,
 }
 
-/// Port id → port name (the consumer node's name) of a sender's subscribers.
-type Consumers = std::sync::Arc<std::sync::Mutex<Vec<(u128, String)>>>;
+/// A sender's subscribers: port id, port name (the consumer node's name), and whether the
+/// run did not start it.
+type Consumers = std::sync::Arc<std::sync::Mutex<Vec<(u128, String, bool)>>>;
 
 /// A subscriber of one topic, with the listener of its `<service>/data` wake-ups.
 pub struct Receiver<T: Debug + ZeroCopySend + 'static> {
@@ -158,6 +167,10 @@ pub struct Receiver<T: Debug + ZeroCopySend + 'static> {
     ready: Notifier<ipc::Service>,
     data: Listener<ipc::Service>,
     name: String,
+    membership: std::sync::Arc<Membership>,
+    /// The publisher of the last message taken, known to be the run's: most messages come
+    /// from it, and need no look-up.
+    last_ours: std::cell::Cell<Option<u128>>,
 }
 
 /// Sleeps a node until one of its receivers has data (or a timeout): the receivers are
@@ -212,6 +225,7 @@ impl Bus {
             name: name.to_string(),
             health: Health::idle(),
             patience: qos::BACKPRESSURE_TIMEOUT,
+            membership: std::sync::Arc::new(Membership::of_this_process(name)),
         })
     }
 
@@ -299,27 +313,46 @@ impl Bus {
             .map_err(|e| setup("listener", &name)(format!("{e:?}")))?;
         let stuck = std::sync::Arc::new(std::sync::Mutex::new(None));
         let consumers: Consumers = std::sync::Arc::default();
+        let newly_dropped = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
         let (health, patience, on) = (self.health.clone(), self.patience, name.clone());
-        let (waiting_on, known) = (stuck.clone(), consumers.clone());
+        let (waiting_on, known, gone) = (stuck.clone(), consumers.clone(), newly_dropped.clone());
+        let checks = self.membership.checks();
+        // Foreign subscribers dropped for good: they get nothing more, without waiting.
+        let dropped = std::sync::Mutex::new(Vec::<u128>::new());
         let publisher = service
             .publisher_builder()
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(move |info: &BackpressureInfo| {
+                let id = info.receiver_port_id;
+                if dropped.lock().is_ok_and(|d| d.contains(&id)) {
+                    return BackpressureAction::DiscardData;
+                }
+                let (consumer, foreign) = known
+                    .lock()
+                    .ok()
+                    .and_then(|k| k.iter().find(|c| c.0 == id).map(|c| (c.1.clone(), c.2)))
+                    // A subscriber that was not there when the run's had all connected is
+                    // none of the run's.
+                    .unwrap_or_else(|| ("?".to_string(), checks));
                 if let Ok(mut s) = waiting_on.lock()
                     && s.is_none()
                 {
-                    *s = Some(info.receiver_port_id);
-                    let consumer = known.lock().ok().and_then(|k| {
-                        k.iter()
-                            .find(|(id, _)| *id == info.receiver_port_id)
-                            .map(|(_, n)| n.clone())
-                    });
-                    health.blocked(Some((&on, consumer.as_deref().unwrap_or("?"))));
+                    *s = Some(id);
+                    health.blocked(Some((&on, &consumer)), foreign);
                 }
-                if info.elapsed_time > patience {
-                    BackpressureAction::DiscardDataAndFail
-                } else {
-                    BackpressureAction::Retry
+                match (info.elapsed_time > patience, foreign) {
+                    (false, _) => BackpressureAction::Retry,
+                    // A foreign subscriber that takes nothing must not end the run.
+                    (true, true) => {
+                        if let Ok(mut d) = dropped.lock() {
+                            d.push(id);
+                        }
+                        if let Ok(mut g) = gone.lock() {
+                            g.push(id);
+                        }
+                        BackpressureAction::DiscardData
+                    }
+                    (true, false) => BackpressureAction::DiscardDataAndFail,
                 }
             })
             .create()
@@ -338,7 +371,9 @@ impl Bus {
             health: self.health.clone(),
             stuck,
             consumers,
+            newly_dropped,
             patience: self.patience,
+            membership: self.membership.clone(),
         })
     }
 
@@ -376,6 +411,8 @@ impl Bus {
             ready,
             data,
             name,
+            membership: self.membership.clone(),
+            last_ours: std::cell::Cell::new(None),
         })
     }
 
@@ -416,17 +453,21 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
     /// first; without this the start of the stream would be lost).
     pub fn wait_for_subscribers(&self, n: usize, timeout: Duration) -> Result<(), BusError> {
         let announced = std::cell::Cell::new(0usize);
+        // Announcements alone could be a foreign subscriber's: the run's own must be there.
         wait_until(
             || {
                 if let Ok(k) = self.ready.try_wait(|_| {}) {
                     announced.set(announced.get() + k as usize);
                 }
-                announced.get()
+                if announced.get() < n {
+                    return announced.get();
+                }
+                self.classify_subscribers()
             },
             n,
             timeout,
             &self.name,
-            "connected subscribers",
+            "connected subscribers of the run",
         )?;
         self.publisher
             .update_connections()
@@ -434,15 +475,28 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
                 service: self.name.clone(),
                 reason: format!("{e:?}"),
             })?;
-        let mut names = Vec::new();
+        self.classify_subscribers();
+        Ok(())
+    }
+
+    /// Decides on every subscriber now attached and records them for the backpressure
+    /// handler; returns how many are the run's.
+    fn classify_subscribers(&self) -> usize {
+        let mut found = Vec::new();
         self.service.dynamic_config().list_subscribers(|d| {
-            names.push((d.subscriber_id.value(), d.subscriber_name.to_string()));
+            let name = d.subscriber_name.to_string();
+            let id = d.subscriber_id.value();
+            let v = self
+                .membership
+                .decide(id, &name, &d.node_id, &self.name, "subscriber");
+            found.push((id, name, v != Verdict::Ours));
             CallbackProgression::Continue
         });
+        let ours = found.iter().filter(|c| !c.2).count();
         if let Ok(mut k) = self.consumers.lock() {
-            *k = names;
+            *k = found;
         }
-        Ok(())
+        ours
     }
 
     /// Sends `msg` to every subscriber, blocking while one is full (at most the bus's
@@ -451,7 +505,21 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
         let sent = self.publisher.send_copy(msg);
         let stuck = self.stuck.lock().ok().and_then(|mut s| s.take());
         if stuck.is_some() {
-            self.health.blocked(None);
+            self.health.blocked(None, false);
+        }
+        let dropped: Vec<u128> = self
+            .newly_dropped
+            .lock()
+            .map(|mut d| std::mem::take(&mut *d))
+            .unwrap_or_default();
+        for port in dropped {
+            tracing::warn!(
+                service = %self.name,
+                "dropped subscriber `{}`, which this run did not start: it took nothing for \
+                 {:?}; it gets no more of this topic",
+                self.subscriber_name(port).escape_debug(),
+                self.patience
+            );
         }
         let delivered = sent.map_err(|e| BusError::Send {
             service: self.name.clone(),
@@ -495,14 +563,14 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
-    /// Waits until `n` publishers are attached, connects to them, and tells them so.
+    /// Waits until `n` publishers of the run are attached, connects to them, and tells them so.
     pub fn wait_for_publishers(&self, n: usize, timeout: Duration) -> Result<(), BusError> {
         wait_until(
-            || self.service.dynamic_config().number_of_publishers(),
+            || self.classify_publishers(),
             n,
             timeout,
             &self.name,
-            "publishers",
+            "publishers of the run",
         )?;
         self.connect()?;
         self.ready.notify().map_err(|e| BusError::Receive {
@@ -512,6 +580,24 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
         Ok(())
     }
 
+    /// Decides on every publisher now attached; returns how many are the run's.
+    fn classify_publishers(&self) -> usize {
+        let mut ours = 0;
+        self.service.dynamic_config().list_publishers(|d| {
+            let name = d.publisher_name.to_string();
+            let v = self.membership.decide(
+                d.publisher_id.value(),
+                &name,
+                &d.node_id,
+                &self.name,
+                "publisher",
+            );
+            ours += usize::from(v == Verdict::Ours);
+            CallbackProgression::Continue
+        });
+        ours
+    }
+
     /// Connects to publishers that appeared since the last call.
     pub fn connect(&self) -> Result<(), BusError> {
         self.subscriber
@@ -519,7 +605,39 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
             .map_err(|e| BusError::Receive {
                 service: self.name.clone(),
                 reason: format!("{e:?}"),
-            })
+            })?;
+        self.classify_publishers();
+        Ok(())
+    }
+
+    /// Whether the publisher `port` of a message taken is the run's.
+    fn is_the_runs(&self, port: u128) -> bool {
+        if self.last_ours.get() == Some(port) {
+            return true;
+        }
+        let verdict = match self.membership.known(port) {
+            Some(v) => v,
+            None => {
+                self.classify_publishers();
+                self.membership.known(port).unwrap_or_else(|| {
+                    // Gone before it could be checked; the run's own were all checked when
+                    // they connected.
+                    let v = Verdict::Foreign("a publisher that left before it was checked".into());
+                    self.membership.remember(port, v.clone());
+                    tracing::warn!(
+                        service = %self.name,
+                        "rejecting the messages of publisher {port:x}, which left before it \
+                         could be checked and is none of this run's"
+                    );
+                    v
+                })
+            }
+        };
+        let ours = verdict == Verdict::Ours;
+        if ours {
+            self.last_ours.set(Some(port));
+        }
+        ours
     }
 
     /// Attaches this receiver's wake-ups to `ws`; it stays attached while the guard lives.
@@ -536,14 +654,25 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
     }
 
     /// The next message, if one is queued.
+    /// A message of a publisher the run did not start is rejected here, counted
+    /// ([`membership::foreign_counts`]) and never returned.
     pub fn try_receive(&self) -> Result<Option<T>, BusError> {
-        match self.subscriber.receive() {
-            Ok(Some(sample)) => Ok(Some(*sample.payload())),
-            Ok(None) => Ok(None),
-            Err(e) => Err(BusError::Receive {
-                service: self.name.clone(),
-                reason: format!("{e:?}"),
-            }),
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(sample)) => {
+                    if self.is_the_runs(sample.header().publisher_id().value()) {
+                        return Ok(Some(*sample.payload()));
+                    }
+                    membership::count_rejected();
+                }
+                Ok(None) => return Ok(None),
+                Err(e) => {
+                    return Err(BusError::Receive {
+                        service: self.name.clone(),
+                        reason: format!("{e:?}"),
+                    });
+                }
+            }
         }
     }
 
@@ -568,10 +697,13 @@ pub struct NodeCounters {
 }
 
 impl NodeCounters {
-    /// The JSON line `{"node": …, "received": …, …}`.
+    /// The JSON line `{"node": …, "received": …, …}`, with what this process saw of ports
+    /// the run did not start: `foreign_ports`, and `foreign_rejected` messages of theirs.
     pub fn json_line(&self, node: &str) -> String {
+        let (ports, rejected) = membership::foreign_counts();
         format!(
-            "{{\"node\":\"{node}\",\"received\":{},\"rejected\":{},\"dropped\":{},\"published\":{}}}",
+            "{{\"node\":\"{node}\",\"received\":{},\"rejected\":{},\"dropped\":{},\"published\":{},\
+             \"foreign_ports\":{ports},\"foreign_rejected\":{rejected}}}",
             self.received, self.rejected, self.dropped, self.published
         )
     }
@@ -597,6 +729,32 @@ mod tests {
             })
             .unwrap_or(0);
         assert_eq!(left, 0, "shared memory of {prefix} left behind");
+    }
+
+    /// A port whose node this process made belongs to a run launched by this process's
+    /// parent, and to no run launched by another process; without a launcher everything does.
+    #[test]
+    fn a_port_belongs_to_the_run_of_its_process_launcher() {
+        let p = prefix("member");
+        {
+            let bus = Bus::join(&p, "member").unwrap();
+            let id = bus.node.id();
+            let ours = Membership::with_launcher(Some(std::os::unix::process::parent_id()));
+            assert_eq!(ours.decide(1, "x", id, "svc", "publisher"), Verdict::Ours);
+            let theirs = Membership::with_launcher(Some(1));
+            assert!(matches!(
+                theirs.decide(2, "x", id, "svc", "subscriber"),
+                Verdict::Foreign(who) if who.starts_with(&format!("pid {}", std::process::id()))
+            ));
+            // Decided once: the verdict is remembered by port.
+            assert!(matches!(theirs.known(2), Some(Verdict::Foreign(_))));
+            assert_eq!(theirs.known(3), None);
+            assert_eq!(
+                Membership::with_launcher(None).known(3),
+                Some(Verdict::Ours)
+            );
+        }
+        remove_shm(&p);
     }
 
     /// A slow subscriber on a small queue gets every message, in order: the publisher blocks.

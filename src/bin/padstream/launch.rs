@@ -193,6 +193,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let attempt = prefixes.len() as u32 + 1;
         let prefix = RunPrefix::new(&format!("r{}x{nanos:09}{attempt}", std::process::id()))?;
         prefixes.push(prefix.clone());
+        // Before any node: the one object iceoryx2 opens to every user becomes the owner's.
+        padstream_messages::topics::claim_run_resources(&prefix)
+            .map_err(|e| anyhow::anyhow!("preparing the run's shared memory: {e}"))?;
         done_ns.store(0, std::sync::atomic::Ordering::Relaxed);
         input_ns.store(0, std::sync::atomic::Ordering::Relaxed);
         let recoverable =
@@ -341,6 +344,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Ok(supervise::AttemptEnd::Finished(outcomes)) => outcomes,
     };
     let lost_messages = print_counters(&outcomes);
+    let foreign = |k: &str| -> u64 {
+        outcomes
+            .iter()
+            .filter_map(|o| o.counters.as_ref().and_then(|v| v[k].as_u64()))
+            .sum()
+    };
+    let (foreign_ports, foreign_rejected) = (foreign("foreign_ports"), foreign("foreign_rejected"));
+    if foreign_ports > 0 {
+        tracing::warn!(
+            ports = foreign_ports,
+            messages_rejected = foreign_rejected,
+            "ports this run did not start were on its bus (each node named them); none of their \
+             messages was taken"
+        );
+    }
     tracing::info!(
         prefixes = prefixes.len(),
         seconds = format!("{:.2}", started.elapsed().as_secs_f64()),
@@ -368,6 +386,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     summary["nodes"] = node_counters.into();
     summary["supervision"] = supervision;
+    summary["isolation"] = serde_json::json!({
+        "foreign_ports": foreign_ports,
+        "foreign_messages_rejected": foreign_rejected,
+    });
     let path = commit(&out_dir, &summary)?;
     tracing::info!(summary = %path.display(), "run summary written");
     if args.latency {
@@ -382,20 +404,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// Prints the nodes' counter table; returns the messages dropped or rejected.
 fn print_counters(outcomes: &[supervise::NodeOutcome]) -> u64 {
     println!(
-        "{:<14} {:>5} {:>10} {:>9} {:>8} {:>10}",
-        "node", "exit", "received", "rejected", "dropped", "published"
+        "{:<14} {:>5} {:>10} {:>9} {:>8} {:>10} {:>8}",
+        "node", "exit", "received", "rejected", "dropped", "published", "foreign"
     );
     let mut lost = 0;
     for o in outcomes {
         let c = |k: &str| o.counters.as_ref().and_then(|v| v[k].as_u64()).unwrap_or(0);
         println!(
-            "{:<14} {:>5} {:>10} {:>9} {:>8} {:>10}",
+            "{:<14} {:>5} {:>10} {:>9} {:>8} {:>10} {:>8}",
             o.name,
             o.code.map_or("kill".to_string(), |c| c.to_string()),
             c("received"),
             c("rejected"),
             c("dropped"),
-            c("published")
+            c("published"),
+            c("foreign_rejected")
         );
         lost += c("dropped") + c("rejected");
     }
