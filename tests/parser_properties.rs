@@ -494,6 +494,71 @@ proptest! {
     }
 }
 
+/// A recording of `n` gyro samples (values from `seed`) and its end, as a recorder writes it.
+fn recording_bytes(n: usize, seed: u64) -> Vec<u8> {
+    use padstream::formats::recording::{Header, Message, Recorder, recorded_topics};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.padrec");
+    let header = Header {
+        launch_path: "launch/x.toml".into(),
+        launch_text: "name = \"x\"".into(),
+        epoch: "2003-10-01T00:00:00".into(),
+        topics: recorded_topics(false)
+            .into_iter()
+            .map(|(t, n)| (t.suffix().to_string(), n.to_string()))
+            .collect(),
+    };
+    let mut r = Recorder::create(&path, &header).unwrap();
+    for i in 0..n as u64 {
+        let g = padstream_messages::wire::GyroSample {
+            time_ns: (i * 100_000_000) as i64,
+            seq: i,
+            interval_ns: 100_000_000,
+            angle_increment_rad: [(seed ^ i) as f64 * 1e-9, 2e-6, -3e-6],
+            ..Default::default()
+        };
+        r.record(0, Message::Gyro(g)).unwrap();
+    }
+    r.record(1, Message::End(Default::default())).unwrap();
+    r.finish().unwrap();
+    std::fs::read(&path).unwrap()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+    /// One flipped bit anywhere in a recording is refused, never read as another recording:
+    /// the magic, the version, a length, a checksum, a payload, the footer's digest. A payload
+    /// or checksum flip is named by its entry (the CRC-32 catches every one-bit error).
+    #[test]
+    fn a_flipped_bit_anywhere_in_a_recording_is_refused(
+        n in 0usize..20,
+        seed in any::<u64>(),
+        at in any::<prop::sample::Index>(),
+        bit in 0u8..8,
+    ) {
+        let good = recording_bytes(n, seed);
+        prop_assert!(Recording::from_reader(&good[..], Path::new("r.padrec")).is_ok());
+        let i = at.index(good.len());
+        let mut bad = good.clone();
+        bad[i] ^= 1 << bit;
+        let e = Recording::from_reader(&bad[..], Path::new("r.padrec"));
+        prop_assert!(e.is_err(), "bit {} of byte {} flipped and the file was read", bit, i);
+        let e = e.unwrap_err().to_string();
+        prop_assert!(!e.contains('{'), "not a sentence: {}", e);
+    }
+
+    /// Any text as a launch file is read or refused with a message naming the file.
+    #[test]
+    fn arbitrary_launch_text_is_read_or_refused(text in "(\\PC|\n){0,400}", which in 0u8..2) {
+        let base = "name = \"t\"\nspeed = \"max\"\nout = \"o\"\n[source]\nscenario = \"s.toml\"\n";
+        let text = if which == 0 { text } else { format!("{base}{text}") };
+        if let Err(e) = padstream::launch::Launch::from_text(&text, Path::new("x.toml")) {
+            prop_assert!(e.to_string().starts_with("x.toml: "), "{}", e);
+        }
+    }
+}
+
 #[test]
 fn the_headers_above_are_the_dialects() {
     assert!(GYRO_HEADER.starts_with(TELEMETRY_GYRO_FORMAT));

@@ -489,7 +489,13 @@ impl Recording {
             file: path.to_path_buf(),
             source,
         })?;
-        read_header(BufReader::new(f), path).map(|(h, _)| h)
+        Recording::read_header_from(BufReader::new(f), path)
+    }
+
+    /// Reads only the header from `r` (checked as [`Recording::read`] checks it); `file`
+    /// names it in errors.
+    pub fn read_header_from(r: impl Read, file: &Path) -> Result<Header, RecordingError> {
+        read_header(r, file).map(|(h, _)| h)
     }
 
     /// Reads a recording from `r`; `file` names it in errors.
