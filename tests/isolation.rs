@@ -1,7 +1,8 @@
-//! Isolation of a run from other processes of the same user (issue 15): a publisher and a
-//! subscriber the run did not start, on its services, are named and counted, the publisher's
-//! messages are rejected, the subscriber that takes nothing is dropped after the stall
-//! timeout, and the run ends complete with the product it has without them. Every
+//! Isolation of a run from other processes of the same user (issue 15): a publisher, a
+//! subscriber and a splice client the run did not start, on its services, are named and
+//! counted, the publisher's messages and the client's request are rejected, the subscriber
+//! that takes nothing is dropped after the stall timeout, and the run ends complete with the
+//! product it has without them. Every
 //! shared-memory object of the run is owner-only.
 
 mod common;
@@ -144,6 +145,31 @@ fn strangers_on_a_runs_bus_are_named_rejected_dropped_and_change_nothing() {
     use iceoryx2::port::update_connections::UpdateConnections as _;
     frozen.update_connections().unwrap();
     let publisher = gyro.publisher_builder().create().unwrap();
+    // A stranger asks the batch node for a splice: it would cost a splice and block the
+    // batch node on a client that need not read the answer.
+    let splice = ServiceName::new(&prefix.service(Topic::Splice)).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let splice = loop {
+        if let Ok(s) = node
+            .service_builder(&splice)
+            .request_response::<wire::SpliceRequest, wire::SplicedChunk>()
+            .open()
+        {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "no splice service after 10 s");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let client = splice.client_builder().create().unwrap();
+    let pending = client
+        .send_copy(wire::SpliceRequest {
+            request_id: 1,
+            gap_id: 1,
+            start_ns: 100_000_000_000,
+            end_ns: 200_000_000_000,
+            ..Default::default()
+        })
+        .unwrap();
     // Every shared-memory object of the run is the owner's alone.
     let resource = prefix.resource_prefix();
     let mut objects = 0;
@@ -174,7 +200,13 @@ fn strangers_on_a_runs_bus_are_named_rejected_dropped_and_change_nothing() {
     let status = child.wait().unwrap();
     let stderr = stderr.join().unwrap();
     let stdout = stdout.join().unwrap();
-    drop((frozen, publisher, gyro, estimates, node));
+    assert!(
+        pending.receive().unwrap().is_none(),
+        "the stranger's request was answered"
+    );
+    drop((
+        pending, client, splice, frozen, publisher, gyro, estimates, node,
+    ));
     assert!(status.success(), "{status}\n{stdout}\n{stderr}");
     for name in ["product.csv", "product.aem"] {
         assert!(
@@ -191,7 +223,8 @@ fn strangers_on_a_runs_bus_are_named_rejected_dropped_and_change_nothing() {
     assert_eq!(ekf["foreign_rejected"], INJECTED, "{ekf}");
     assert_eq!(ekf["rejected"], 0, "{ekf}");
     assert_eq!(ekf["foreign_ports"], 2, "{ekf}");
-    assert_eq!(summary["nodes"]["batch"]["foreign_rejected"], INJECTED);
+    // The batch node also refused the stranger's splice request.
+    assert_eq!(summary["nodes"]["batch"]["foreign_rejected"], INJECTED + 1);
     let nodes = summary["nodes"].as_object().unwrap();
     let total = |k: &str| nodes.values().map(|n| n[k].as_u64().unwrap()).sum::<u64>();
     assert_eq!(

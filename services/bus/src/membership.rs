@@ -93,7 +93,8 @@ impl Membership {
     }
 
     /// Decides on port `port` (named `name`) of node `node`, once: a foreign one is counted
-    /// and warned of on `service` as a `role` (`publisher`, `subscriber`).
+    /// and warned of on `service` as a `role` (`publisher`, `subscriber`, `client`,
+    /// `server`).
     pub(crate) fn decide(
         &self,
         port: u128,
@@ -121,10 +122,10 @@ impl Membership {
                 node = %self.node,
                 "a {role} `{}` of {who}, which this run did not start, is on the run's bus: {}",
                 name.escape_debug(),
-                if role == "publisher" {
-                    "its messages are rejected"
-                } else {
+                if role == "subscriber" {
                     "it is dropped if it takes nothing for the stall timeout"
+                } else {
+                    "its messages are rejected"
                 }
             );
         }

@@ -3,6 +3,8 @@
 //!
 //! Neither side may lose a chunk: responses do not overflow (`safe_overflow = false`) and the
 //! server blocks on a full client for at most the bus's patience (the run's stall timeout).
+//! A request from a client the run did not start is dropped unanswered, and an answer from a
+//! server the run did not start is refused (services/README.md, "Isolation").
 
 use std::time::Duration;
 
@@ -18,6 +20,7 @@ use iceoryx2::service::port_factory::request_response::PortFactory;
 use padstream_messages::topics::{Topic, qos};
 use padstream_messages::wire::{SpliceRequest, SplicedChunk};
 
+use crate::membership::{self, Membership, Verdict};
 use crate::{Bus, BusError, setup, wait_until};
 
 type Factory = PortFactory<ipc::Service, SpliceRequest, (), SplicedChunk, ()>;
@@ -32,6 +35,7 @@ pub struct SpliceClient {
     service: Factory,
     client: Client<ipc::Service, SpliceRequest, (), SplicedChunk, ()>,
     name: String,
+    membership: std::sync::Arc<Membership>,
 }
 
 /// The batch node's side.
@@ -39,6 +43,7 @@ pub struct SpliceServer {
     service: Factory,
     server: Server<ipc::Service, SpliceRequest, (), SplicedChunk, ()>,
     name: String,
+    membership: std::sync::Arc<Membership>,
 }
 
 impl Bus {
@@ -75,6 +80,7 @@ impl Bus {
             service,
             client,
             name,
+            membership: self.membership.clone(),
         })
     }
 
@@ -98,19 +104,20 @@ impl Bus {
             service,
             server,
             name,
+            membership: self.membership.clone(),
         })
     }
 }
 
 impl SpliceClient {
-    /// Waits until the server exists and connects to it.
+    /// Waits until the run's server exists and connects to it.
     pub fn wait_for_server(&self, timeout: Duration) -> Result<(), BusError> {
         wait_until(
-            || self.service.dynamic_config().number_of_servers(),
+            || self.classify_servers(),
             1,
             timeout,
             &self.name,
-            "servers",
+            "servers of the run",
         )?;
         self.client
             .update_connections()
@@ -128,30 +135,80 @@ impl SpliceClient {
         })
     }
 
-    /// The next chunk of `pending`, if one is queued.
+    /// Decides on every server now attached; returns how many are the run's.
+    fn classify_servers(&self) -> usize {
+        let mut ours = 0;
+        self.service.dynamic_config().list_servers(|d| {
+            let name = d.server_name.to_string();
+            let v = self.membership.decide(
+                d.server_id.value(),
+                &name,
+                &d.node_id,
+                &self.name,
+                "server",
+            );
+            ours += usize::from(v == Verdict::Ours);
+            CallbackProgression::Continue
+        });
+        ours
+    }
+
+    /// The next chunk of `pending`, if one is queued; a chunk from a server the run did not
+    /// start is refused and counted.
     pub fn receive(&self, pending: &Pending) -> Result<Option<SplicedChunk>, BusError> {
-        match pending.receive() {
-            Ok(Some(r)) => Ok(Some(*r.payload())),
-            Ok(None) => Ok(None),
-            Err(e) => Err(BusError::Receive {
-                service: self.name.clone(),
-                reason: format!("{e:?}"),
-            }),
+        loop {
+            match pending.receive() {
+                Ok(Some(r)) => {
+                    let server = r.header().server_id().value();
+                    if self.membership.known(server).is_none() {
+                        self.classify_servers();
+                    }
+                    if self.membership.known(server) == Some(Verdict::Ours) {
+                        return Ok(Some(*r.payload()));
+                    }
+                    membership::count_rejected();
+                }
+                Ok(None) => return Ok(None),
+                Err(e) => {
+                    return Err(BusError::Receive {
+                        service: self.name.clone(),
+                        reason: format!("{e:?}"),
+                    });
+                }
+            }
         }
     }
 }
 
 impl SpliceServer {
-    /// Waits until `n` clients exist.
+    /// Waits until `n` clients of the run exist.
     pub fn wait_for_clients(&self, n: usize, timeout: Duration) -> Result<(), BusError> {
         wait_until(
-            || self.service.dynamic_config().number_of_clients(),
+            || self.classify_clients(),
             n,
             timeout,
             &self.name,
-            "clients",
+            "clients of the run",
         )?;
         self.connect()
+    }
+
+    /// Decides on every client now attached; returns how many are the run's.
+    fn classify_clients(&self) -> usize {
+        let mut ours = 0;
+        self.service.dynamic_config().list_clients(|d| {
+            let name = d.client_name.to_string();
+            let v = self.membership.decide(
+                d.client_id.value(),
+                &name,
+                &d.node_id,
+                &self.name,
+                "client",
+            );
+            ours += usize::from(v == Verdict::Ours);
+            CallbackProgression::Continue
+        });
+        ours
     }
 
     /// Connects to clients that appeared since the last call.
@@ -164,12 +221,27 @@ impl SpliceServer {
             })
     }
 
-    /// The next request, if one is queued.
+    /// The next request of one of the run's clients, if one is queued: a foreign client's is
+    /// dropped unanswered (it would cost a splice, and block the server on a client that need
+    /// not read) and counted.
     pub fn receive(&self) -> Result<Option<Active>, BusError> {
-        self.server.receive().map_err(|e| BusError::Receive {
-            service: self.name.clone(),
-            reason: format!("{e:?}"),
-        })
+        loop {
+            let active = self.server.receive().map_err(|e| BusError::Receive {
+                service: self.name.clone(),
+                reason: format!("{e:?}"),
+            })?;
+            let Some(active) = active else {
+                return Ok(None);
+            };
+            let client = active.header().client_id().value();
+            if self.membership.known(client).is_none() {
+                self.classify_clients();
+            }
+            if self.membership.known(client) == Some(Verdict::Ours) {
+                return Ok(Some(active));
+            }
+            membership::count_rejected();
+        }
     }
 
     /// Sends one chunk of an answer (blocking on a full client, at most the bus's patience).
