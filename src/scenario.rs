@@ -553,18 +553,34 @@ fn check_epoch(text: &str) -> Check {
     Ok(())
 }
 
+/// The largest scenario file read: 1 MiB, some hundred times the largest one shipped.
+pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
+
 impl Scenario {
     /// Reads and checks a scenario file.
     pub fn from_file(path: &Path) -> Result<Scenario, ScenarioError> {
         let file = path.display().to_string();
-        let limit = crate::formats::bounded_read::SMALL_FILE_LIMIT;
-        let text =
-            crate::formats::bounded_read::read_small_text(path, limit).map_err(|source| {
-                ScenarioError::Io {
-                    file: file.clone(),
-                    source,
-                }
-            })?;
+        let io = |source| ScenarioError::Io {
+            file: file.clone(),
+            source,
+        };
+        // Read whole, so bounded: a FIFO or an endless file must not fill the memory. (The
+        // readers of `formats` have the same limit; they sit above this module.)
+        let mut text = String::new();
+        std::io::Read::read_to_string(
+            &mut std::io::Read::take(
+                std::fs::File::open(path).map_err(io)?,
+                MAX_SCENARIO_BYTES + 1,
+            ),
+            &mut text,
+        )
+        .map_err(io)?;
+        if text.len() as u64 > MAX_SCENARIO_BYTES {
+            return Err(io(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!("the file is larger than {MAX_SCENARIO_BYTES} bytes"),
+            )));
+        }
         Scenario::from_toml(&text, &file)
     }
 

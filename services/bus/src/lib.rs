@@ -582,20 +582,16 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
 
     /// Decides on every publisher now attached; returns how many are the run's.
     fn classify_publishers(&self) -> usize {
-        let mut ours = 0;
-        self.service.dynamic_config().list_publishers(|d| {
-            let name = d.publisher_name.to_string();
-            let v = self.membership.decide(
-                d.publisher_id.value(),
-                &name,
-                &d.node_id,
-                &self.name,
-                "publisher",
-            );
-            ours += usize::from(v == Verdict::Ours);
-            CallbackProgression::Continue
-        });
-        ours
+        self.membership.ours_among(&self.name, "publisher", |each| {
+            self.service.dynamic_config().list_publishers(|d| {
+                each(
+                    d.publisher_id.value(),
+                    d.publisher_name.to_string(),
+                    &d.node_id,
+                );
+                CallbackProgression::Continue
+            })
+        })
     }
 
     /// Connects to publishers that appeared since the last call.

@@ -133,6 +133,21 @@ impl Membership {
         verdict
     }
 
+    /// Decides on every port that `list` reports, as `(port id, port name, node id)` to the
+    /// callback it is given, all of `role` on `service`; returns how many are the run's.
+    pub(crate) fn ours_among(
+        &self,
+        service: &str,
+        role: &str,
+        list: impl FnOnce(&mut dyn FnMut(u128, String, &NodeId)),
+    ) -> usize {
+        let mut ours = 0;
+        list(&mut |port, name, node| {
+            ours += usize::from(self.decide(port, &name, node, service, role) == Verdict::Ours);
+        });
+        ours
+    }
+
     /// Records a verdict reached without the port's details (a port that is gone).
     pub(crate) fn remember(&self, port: u128, verdict: Verdict) {
         if let Ok(mut v) = self.verdicts.lock() {

@@ -137,20 +137,12 @@ impl SpliceClient {
 
     /// Decides on every server now attached; returns how many are the run's.
     fn classify_servers(&self) -> usize {
-        let mut ours = 0;
-        self.service.dynamic_config().list_servers(|d| {
-            let name = d.server_name.to_string();
-            let v = self.membership.decide(
-                d.server_id.value(),
-                &name,
-                &d.node_id,
-                &self.name,
-                "server",
-            );
-            ours += usize::from(v == Verdict::Ours);
-            CallbackProgression::Continue
-        });
-        ours
+        self.membership.ours_among(&self.name, "server", |each| {
+            self.service.dynamic_config().list_servers(|d| {
+                each(d.server_id.value(), d.server_name.to_string(), &d.node_id);
+                CallbackProgression::Continue
+            })
+        })
     }
 
     /// The next chunk of `pending`, if one is queued; a chunk from a server the run did not
@@ -195,20 +187,12 @@ impl SpliceServer {
 
     /// Decides on every client now attached; returns how many are the run's.
     fn classify_clients(&self) -> usize {
-        let mut ours = 0;
-        self.service.dynamic_config().list_clients(|d| {
-            let name = d.client_name.to_string();
-            let v = self.membership.decide(
-                d.client_id.value(),
-                &name,
-                &d.node_id,
-                &self.name,
-                "client",
-            );
-            ours += usize::from(v == Verdict::Ours);
-            CallbackProgression::Continue
-        });
-        ours
+        self.membership.ours_among(&self.name, "client", |each| {
+            self.service.dynamic_config().list_clients(|d| {
+                each(d.client_id.value(), d.client_name.to_string(), &d.node_id);
+                CallbackProgression::Continue
+            })
+        })
     }
 
     /// Connects to clients that appeared since the last call.
