@@ -82,6 +82,9 @@ fn open<T: std::fmt::Debug + ZeroCopySend + 'static>(
 
 #[test]
 fn strangers_on_a_runs_bus_are_named_rejected_dropped_and_change_nothing() {
+    // The stranger's own iceoryx2 log: its ports outlive the run's resources, which the
+    // launcher removes at its end, and it would warn of that.
+    set_log_level(LogLevel::Fatal);
     let dir = tempfile::tempdir().unwrap();
     let launch = launch_file(dir.path());
     let reference = dir.path().join("reference");
@@ -160,6 +163,12 @@ fn strangers_on_a_runs_bus_are_named_rejected_dropped_and_change_nothing() {
         assert!(Instant::now() < deadline, "no splice service after 10 s");
         std::thread::sleep(Duration::from_millis(20));
     };
+    // Sent once the batch node serves, so that the request reaches it.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while splice.dynamic_config().number_of_servers() == 0 {
+        assert!(Instant::now() < deadline, "no splice server after 10 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
     let client = splice.client_builder().create().unwrap();
     let pending = client
         .send_copy(wire::SpliceRequest {
