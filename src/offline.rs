@@ -309,6 +309,47 @@ impl GapReport {
         GapReport::new(gap, window)
     }
 
+    /// Why the splice is not used, as a sentence (`None`: it is). `max_consistency` is the
+    /// end-check limit the report was judged by ([`SpliceSettings::max_consistency`]).
+    pub fn rejection(&self, max_consistency: f64) -> Option<String> {
+        if self.consistent {
+            return None;
+        }
+        if let Some(f) = &self.failure {
+            return Some(f.clone());
+        }
+        if let Some(c) = self.convergence.as_ref().filter(|c| !c.converged) {
+            return Some(format!(
+                "the batch did not converge in {} steps (cost {:.6e} over {} residuals)",
+                c.iterations, c.final_cost, c.residuals
+            ));
+        }
+        let over = |name: &str, check: &Option<EndCheck>| match check {
+            Some(c) if c.r.amax() > max_consistency => Some(format!(
+                "at the gap's {name} the splice and the EKF differ by |R| = [{:.2}, {:.2}, \
+                 {:.2}] sigma, over the limit of {max_consistency}",
+                c.r.x.abs(),
+                c.r.y.abs(),
+                c.r.z.abs()
+            )),
+            Some(_) => None,
+            None => Some(format!(
+                "there is no epoch to check the splice at the gap's {name}"
+            )),
+        };
+        let start = over("start", &self.start_check);
+        let end = if self.gap.closed {
+            over("end", &self.end_check)
+        } else {
+            None
+        };
+        Some(match (start, end) {
+            (Some(a), Some(b)) => format!("inconsistent: {a}; {b}"),
+            (Some(a), None) | (None, Some(a)) => format!("inconsistent: {a}"),
+            (None, None) => "inconsistent".to_string(),
+        })
+    }
+
     /// The report of a gap before anything ran.
     fn new(gap: DetectedGap, window: (MissionTime, MissionTime)) -> Self {
         GapReport {
@@ -619,6 +660,52 @@ mod tests {
     use crate::attitude::Quat;
     use crate::telemetry::{StarMeasurement, StarReading};
     use padstream_messages::StarStatus;
+
+    /// A splice not used says why in a sentence: the method's failure, the batch's
+    /// non-convergence, or which end check is over the limit and by how much.
+    #[test]
+    fn a_rejected_splice_says_why() {
+        let gap = DetectedGap {
+            start: MissionTime(100 * NS_PER_S),
+            end: MissionTime(900 * NS_PER_S),
+            closed: true,
+        };
+        let check = |r: f64| {
+            Some(EndCheck {
+                time: gap.start,
+                r: Vector3::new(0.5, -r, 1.0),
+            })
+        };
+        let mut r = GapReport::unserved(gap, (gap.start, gap.end));
+        r.start_check = check(0.2);
+        r.end_check = check(4.25);
+        assert_eq!(
+            r.rejection(3.0).as_deref(),
+            Some(
+                "inconsistent: at the gap's end the splice and the EKF differ by |R| = [0.50, \
+                 4.25, 1.00] sigma, over the limit of 3"
+            )
+        );
+        r.consistent = true;
+        assert_eq!(r.rejection(3.0), None);
+        r.consistent = false;
+        r.failure = Some("longer than the buffer".into());
+        assert_eq!(r.rejection(3.0).as_deref(), Some("longer than the buffer"));
+        r.failure = None;
+        r.convergence = Some(crate::estimators::batch::ConvergenceReport {
+            iterations: 40,
+            rejected_steps: 0,
+            final_cost: 1.5e7,
+            residuals: 2400,
+            converged: false,
+            last_step_ratio: 0.3,
+        });
+        let why = r.rejection(3.0).unwrap();
+        assert!(
+            why.starts_with("the batch did not converge in 40 steps"),
+            "{why}"
+        );
+    }
 
     fn frame(t_s: i64, valid: bool) -> StarFrame {
         StarFrame {

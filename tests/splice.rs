@@ -210,10 +210,19 @@ fn a_gap_longer_than_the_batch_buffer_is_degraded() {
     let launch = tmp.path().join("short_buffer.toml");
     std::fs::write(&launch, text).unwrap();
     let reference = offline(&launch, &tmp.path().join("offline"));
-    let product = launched(&launch, &tmp.path().join("max"), "max");
+    let o = common::launch_output(&launch, &tmp.path().join("max"), &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{stderr}");
+    let product = std::fs::read(tmp.path().join("max/product.csv")).unwrap();
     assert!(
         product == reference,
         "streamed product differs from offline"
+    );
+    // The batch node says why its answer is not usable (it said `failure=None` once).
+    assert!(
+        stderr.contains("splice served but not usable: the window starts at")
+            && stderr.contains("the gap is longer than the buffer"),
+        "{stderr}"
     );
     let s = summary(&tmp.path().join("max"));
     let g = &s["gaps"][0];

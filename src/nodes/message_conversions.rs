@@ -115,6 +115,18 @@ pub fn estimate_from_wire(m: &wire::AttitudeEstimate) -> Option<Estimate> {
     })
 }
 
+/// Why the splice that a last chunk closes is not used, in the words of `summary.json`'s
+/// `gaps[].failure` (`None`: it is used).
+pub fn splice_rejection(failure: u8, converged: bool, consistent: bool) -> Option<&'static str> {
+    match failure {
+        wire::splice_failure::METHOD => Some("method failed"),
+        wire::splice_failure::BUFFER => Some("longer than the batch buffer"),
+        _ if !converged => Some("did not converge"),
+        _ if !consistent => Some("inconsistent"),
+        _ => None,
+    }
+}
+
 /// The wire code of a splice method (`None` for the EKFs, which do not splice).
 pub fn method_code(m: crate::offline::Method) -> Option<u8> {
     use crate::offline::Method;

@@ -408,15 +408,14 @@ impl ProductAssembler {
                 let failure = if g.timed_out {
                     Some("timed out".to_string())
                 } else {
-                    o.and_then(|o| match o.failure {
-                        wire::splice_failure::METHOD => Some("method failed".to_string()),
-                        wire::splice_failure::BUFFER => {
-                            Some("longer than the batch buffer".to_string())
-                        }
-                        _ if !o.converged => Some("did not converge".to_string()),
-                        _ if !o.consistent => Some("inconsistent".to_string()),
-                        _ => None,
+                    o.and_then(|o| {
+                        crate::nodes::message_conversions::splice_rejection(
+                            o.failure,
+                            o.converged,
+                            o.consistent,
+                        )
                     })
+                    .map(str::to_string)
                 };
                 let check = |r: [f64; 3]| (r[0] >= 0.0).then_some(r);
                 GapSummary {

@@ -201,13 +201,16 @@ fn run<const P: usize>(
             let chunks = splice_to_chunks(s.request_id, s.gap_id, &s.splice, method);
             let who = active.iter().position(|(id, _)| *id == s.request_id);
             let requester = who.map(|k| active.remove(k).1);
-            tracing::info!(
-                gap = s.gap_id,
-                chunks = chunks.len(),
-                consistent = s.splice.report.consistent,
-                failure = s.splice.report.failure.as_deref().unwrap_or(""),
-                "splice served"
-            );
+            let limit = launch.splice.splice.max_consistency;
+            match s.splice.report.rejection(limit) {
+                None => tracing::info!(gap = s.gap_id, chunks = chunks.len(), "splice served"),
+                // Served all the same: the product keeps the EKF rows and says why.
+                Some(why) => tracing::warn!(
+                    gap = s.gap_id,
+                    chunks = chunks.len(),
+                    "splice served but not usable: {why}"
+                ),
+            }
             let half = chunks.len() / 2;
             for (k, c) in chunks.into_iter().enumerate() {
                 if k == half

@@ -197,12 +197,16 @@ fn run(
                     tracing::warn!(gap = r.gap_id, "rejected splice chunk: {e}");
                 }
                 if c.last == 1 {
+                    let verdict = padstream::nodes::message_conversions::splice_rejection(
+                        c.failure,
+                        c.converged == 1,
+                        c.consistent == 1,
+                    );
                     tracing::info!(
                         gap = r.gap_id,
                         chunks = r.chunks,
-                        consistent = c.consistent,
-                        failure = c.failure,
-                        "splice answered"
+                        "splice answered: {}",
+                        verdict.map_or("used".to_string(), |v| format!("not used ({v})"))
                     );
                     done = true;
                 }
