@@ -24,6 +24,59 @@ fn simulated(dir: &Path) -> PathBuf {
     data
 }
 
+/// Rows of `path` whose source is `source`.
+fn rows_from(path: &Path, source: &str) -> usize {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .filter(|l| l.rsplit(',').nth(1) == Some(source))
+        .count()
+}
+
+/// A 6-state batch cannot follow the 1000 ppm calibration errors: its splice disagrees with
+/// the EKF at the ends and is refused, saying why; `--force` keeps it (the dissertation's
+/// IN_EKF rows) and says that too.
+#[test]
+fn an_inconsistent_splice_is_refused_unless_forced() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = simulated(tmp.path());
+    let d = data.to_str().unwrap();
+    let run = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["estimate", "--data", d, "--method", "ekf15"];
+        args.extend_from_slice(&["--splice", "batch6", "--out", out.to_str().unwrap()]);
+        args.extend_from_slice(extra);
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_padstream"))
+            .args(&args)
+            .env("RUST_LOG", "info")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let refused = tmp.path().join("refused.csv");
+    let log = run(&refused, &[]);
+    assert!(
+        log.contains("gap: EKF kept: inconsistent: at the gap's start the splice and the EKF differ by |R| = ["),
+        "{log}"
+    );
+    assert_eq!(rows_from(&refused, "splice:batch6"), 0);
+    let forced = tmp.path().join("forced.csv");
+    let log = run(&forced, &["--force"]);
+    assert!(
+        log.contains("gap: spliced, forced: inconsistent: "),
+        "{log}"
+    );
+    // The 300 s gap at 10 Hz, and the re-convergence after it.
+    assert!(rows_from(&forced, "splice:batch6") >= 2999, "{log}");
+    // --force means nothing without a splice.
+    let o = padstream(&["estimate", "--data", d, "--method", "ekf15", "--force"]);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--splice"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
 #[test]
 fn estimate_evaluate_and_plot_a_spliced_run() {
     let tmp = tempfile::tempdir().unwrap();

@@ -28,6 +28,10 @@ pub struct EstimateArgs {
     /// Splice this method over the starless intervals (with an EKF method).
     #[arg(long)]
     splice: Option<Method>,
+    /// Keep every splice, even one whose ends disagree with the EKF (the dissertation's IN_EKF
+    /// rows, for evaluation); the check is still logged. The pipeline's product never does.
+    #[arg(long, requires = "splice")]
+    force: bool,
     /// Output file (padstream-attitude/1 CSV); default DATA/attitude_<method>.csv.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -142,19 +146,23 @@ pub fn run_estimate(args: EstimateArgs) -> anyhow::Result<()> {
             pre_margin_s: args.pre_margin,
             post_margin_s: args.post_margin,
             gap_threshold_s: args.gap_threshold,
+            require_consistency: !args.force,
             ..SpliceSettings::default()
         };
         let product = splice(&run.estimates, &data.gyro, &data.stars, &tuning, &settings);
         for g in &product.gaps {
+            let verdict = match g.rejection(settings.max_consistency) {
+                None => "spliced".to_string(),
+                Some(why) if args.force && g.failure.is_none() => {
+                    format!("spliced, forced: {why}")
+                }
+                Some(why) => format!("EKF kept: {why}"),
+            };
             tracing::info!(
                 start_ns = g.gap.start.ns(),
                 end_ns = g.gap.end.ns(),
                 epochs = g.epochs,
-                consistent = g.consistent,
-                start_r = ?g.start_check.map(|c| c.r.amax()),
-                end_r = ?g.end_check.map(|c| c.r.amax()),
-                failure = ?g.failure,
-                "gap"
+                "gap: {verdict}"
             );
         }
         rows = product.rows;
