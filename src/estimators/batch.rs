@@ -24,6 +24,11 @@ use crate::time::MissionTime;
 pub struct BatchSettings {
     /// Stop when every `|δx_l| / σ_l` is below this (default 1e-3).
     pub tolerance: f64,
+    /// Or when an accepted step lowers the cost by less than this fraction of it (default
+    /// 1e-10): the minimum is reached to the cost's own precision, however the steps look
+    /// (on a long window the step ratio can hover above its tolerance for dozens of steps
+    /// that change nothing).
+    pub cost_tolerance: f64,
     /// Give up after this many accepted or rejected steps (default 40).
     pub max_iterations: usize,
 }
@@ -32,6 +37,7 @@ impl Default for BatchSettings {
     fn default() -> Self {
         BatchSettings {
             tolerance: 1e-3,
+            cost_tolerance: 1e-10,
             max_iterations: 40,
         }
     }
@@ -48,7 +54,7 @@ pub struct ConvergenceReport {
     pub final_cost: f64,
     /// Number of star residuals (3 per frame).
     pub residuals: usize,
-    /// Whether the step criterion was met.
+    /// Whether the step or the cost criterion was met.
     pub converged: bool,
     /// The largest `|δx_l| / σ_l` of the last step.
     pub last_step_ratio: f64,
@@ -249,16 +255,24 @@ pub fn batch<const C: usize, const N: usize>(
         let dx = chol.solve(&pass.rhs);
         let candidate = step_to(&x, &dx);
         let next = evaluate(&candidate);
+        tracing::trace!(
+            step = report.iterations,
+            lambda,
+            cost = pass.cost,
+            next = next.cost,
+            "batch step"
+        );
         if next.cost <= pass.cost {
             // σ_l from the undamped information at the accepted point.
             let cov = covariance(&next.info)?;
             report.last_step_ratio = (0..N)
                 .map(|l| dx[l].abs() / cov[(l, l)].sqrt())
                 .fold(0.0, f64::max);
+            let gain = (pass.cost - next.cost) / pass.cost.max(f64::MIN_POSITIVE);
             x = candidate;
             pass = next;
             lambda *= 0.1;
-            if report.last_step_ratio < settings.tolerance {
+            if report.last_step_ratio < settings.tolerance || gain < settings.cost_tolerance {
                 report.converged = true;
                 break;
             }
@@ -407,6 +421,37 @@ mod tests {
             "{:?} vs {cost}",
             run.report
         );
+    }
+
+    /// With a step tolerance no step can meet, the cost criterion ends the iteration as soon
+    /// as a step changes the cost by less than 1e-10 of it, at the same solution; without it
+    /// (a cost tolerance of 0) the batch runs to its 40 steps and says it did not converge.
+    #[test]
+    fn the_cost_criterion_stops_a_finished_iteration() {
+        let noise = [
+            0.0, 2.5e-6, -1.5e-6, 3e-6, -0.5e-6, 1e-6, -2e-6, 0.5e-6, -3e-6, 2e-6, 0.0,
+        ];
+        let (_, events) = about_z(200, 20, |k| 1e-6 * k as f64 + noise[(k / 20) as usize]);
+        let tuning = FilterTuning::default();
+        let reference = batch::<3, 6>(&events, &tuning, &BatchSettings::default()).unwrap();
+        let strict = BatchSettings {
+            tolerance: 0.0,
+            ..BatchSettings::default()
+        };
+        let run = batch::<3, 6>(&events, &tuning, &strict).unwrap();
+        assert!(run.report.converged, "{:?}", run.report);
+        assert!(run.report.iterations <= 5, "{:?}", run.report);
+        let (a, b) = (&run.estimates[0], &reference.estimates[0]);
+        // The same minimum: the attitudes agree to well below the 2e-6 rad frame sigma.
+        assert!(small_angle_error(&a.attitude, &b.attitude).norm() < 1e-12);
+        let never = BatchSettings {
+            tolerance: 0.0,
+            cost_tolerance: 0.0,
+            ..BatchSettings::default()
+        };
+        let run = batch::<3, 6>(&events, &tuning, &never).unwrap();
+        assert!(!run.report.converged, "{:?}", run.report);
+        assert_eq!(run.report.iterations, 40);
     }
 
     /// A strongly non-linear problem: the truth turns at 0.014 rad/s about z (2.8 rad over
