@@ -144,6 +144,13 @@ impl StreamMerger {
         self.gyro.len()
     }
 
+    /// Valid or blind star frames no gyro sample covers so far: before the first sample, and
+    /// (once the gyro data has ended) the ones still buffered, e.g. a frame stamped at the end
+    /// of the last sample's interval, where no epoch follows to record it.
+    pub fn unused_stars(&self) -> u64 {
+        self.report.star_outside + self.stars.len() as u64
+    }
+
     /// What the merge did so far. Frames still buffered after the gyro data ended are counted
     /// as outside by [`StreamMerger::finish`].
     pub fn report(&self) -> MergeReport {
@@ -329,6 +336,26 @@ mod tests {
             })
             .collect::<Vec<_>>()
             .join(" ")
+    }
+
+    /// A frame stamped at the end of the last gyro interval has no epoch after it: it is not
+    /// used, and the merger counts it (with the ones before the first sample).
+    #[test]
+    fn frames_outside_the_gyro_span_are_counted() {
+        let mut m = StreamMerger::new();
+        for t in [-5, 0, 150, 300] {
+            m.push_star(star(t, true)).unwrap();
+        }
+        m.close_stars();
+        for k in 0..3 {
+            m.push_gyro(gyro(k));
+        }
+        let mut out = Vec::new();
+        m.drain(&mut out).unwrap();
+        // Samples 0..3 span [0, 300): the frames at -5 and at 300 are outside it.
+        assert_eq!(m.unused_stars(), 2);
+        assert_eq!(m.report().star_updates, 2);
+        assert_eq!(m.finish().star_outside, 2);
     }
 
     #[test]

@@ -177,6 +177,21 @@ impl<const C: usize> FilterNode<C> {
     pub fn pending(&self) -> usize {
         self.merger.pending_gyro()
     }
+
+    /// Says, once both streams have ended, how many star frames fell outside the gyro data
+    /// and were not used (a frame stamped at the end of the last gyro interval has no epoch
+    /// after it to be applied at); returns the count.
+    pub fn report_unused_stars(&self) -> u64 {
+        let unused = self.merger.unused_stars();
+        if unused > 0 {
+            tracing::warn!(
+                frames = unused,
+                last_gyro_ns = ?self.last_gyro_ns,
+                "star frames outside the span of the gyro data were not used"
+            );
+        }
+        unused
+    }
 }
 
 #[cfg(test)]

@@ -228,6 +228,7 @@ fn filter<const C: usize>(
     }
     let mut out = Vec::with_capacity(gyro.len());
     node.poll(&mut out)?;
+    node.report_unused_stars();
     Ok((out, node.counters))
 }
 

@@ -131,6 +131,7 @@ fn run<const C: usize>(p: &Ports, health: &Health) -> anyhow::Result<NodeCounter
             health.ended();
         }
         if gyro_done && star_done && node.pending() == 0 {
+            node.report_unused_stars();
             break;
         }
         if !busy && estimates.is_empty() {
