@@ -209,10 +209,12 @@ pub fn remove_run_resources(prefix: &RunPrefix) -> usize {
 pub fn claim_run_resources(prefix: &RunPrefix) -> Result<usize, String> {
     use std::os::unix::fs::PermissionsExt as _;
     let cfg = run_config(prefix)?;
-    // Creating (and dropping) a node creates the counter; it outlives the node.
+    // Creating (and dropping) a node creates the counter; it outlives the node. The
+    // launcher handles its own signals: iceoryx2 must not take SIGINT and SIGTERM from it.
     drop(
         iceoryx2::prelude::NodeBuilder::new()
             .config(&cfg)
+            .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
             .create::<iceoryx2::prelude::ipc::Service>()
             .map_err(|e| format!("creating the run's first bus node: {e:?}"))?,
     );
