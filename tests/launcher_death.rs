@@ -35,3 +35,32 @@ fn a_killed_launcher_takes_its_nodes_along_and_clean_removes_its_memory() {
     let left = shm_of(pid);
     assert!(left.is_empty(), "left after `padstream clean`: {left:?}");
 }
+
+/// The launcher killed while its nodes still wait for their peers (the worst moment for a
+/// node that handles SIGTERM itself: the product, which used to wait out its whole peer
+/// timeout): every node is gone within 5 s all the same.
+#[test]
+fn a_launcher_killed_while_its_nodes_start_takes_them_along() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut launcher = launch_default_paced(&dir.path().join("out"), &[]);
+    let pid = launcher.id();
+    // As soon as the product node runs, before the pipeline is connected.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    while !common::process_running(&format!(
+        "padstream-product --launch launch/default.toml --prefix r{pid}x"
+    )) {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no product node after 10 s"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    launcher.kill().unwrap();
+    launcher.wait().unwrap();
+    assert_eq!(
+        nodes_left_after_5_s(pid),
+        0,
+        "nodes of the launcher killed at their start still run after 5 s"
+    );
+    ok(padstream(&["clean"]));
+}

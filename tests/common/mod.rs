@@ -150,6 +150,15 @@ pub fn nodes_running(pid: u32) -> usize {
         .unwrap_or(0)
 }
 
+/// Whether a process whose command line contains `pattern` runs.
+#[allow(dead_code)]
+pub fn process_running(pattern: &str) -> bool {
+    Command::new("pgrep")
+        .args(["-f", pattern])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
 /// Waits up to 5 s for the nodes of the launcher `pid`'s run to be gone; returns how many are
 /// left.
 #[allow(dead_code)]

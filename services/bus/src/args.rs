@@ -104,12 +104,24 @@ fn die_with_launcher() -> Result<(), String> {
 /// once, and the node polls the flag. The launcher gives such a node a grace period, then
 /// SIGKILL.
 pub fn stop_requested() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>, String> {
-    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = STOP.get_or_init(Default::default).clone();
     for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(signal, flag.clone())
             .map_err(|e| format!("handling signal {signal}: {e}"))?;
     }
     Ok(flag)
+}
+
+/// The flag of [`stop_requested`], once a node asked for it.
+static STOP: std::sync::OnceLock<std::sync::Arc<std::sync::atomic::AtomicBool>> =
+    std::sync::OnceLock::new();
+
+/// Whether a node that handles SIGTERM itself has been asked to stop: the bus's waits for
+/// peers give up on it (a node whose launcher died while it waited for its peers would
+/// otherwise wait out the whole peer timeout).
+pub fn stopping() -> bool {
+    STOP.get()
+        .is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed))
 }
 
 /// The replay speed: `--speed` if given, else the launch file's.

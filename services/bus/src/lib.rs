@@ -70,6 +70,14 @@ pub enum BusError {
         /// What iceoryx2 said.
         reason: String,
     },
+    /// A stop signal came while waiting for peers.
+    #[error("`{service}`: stopped by a signal while waiting for {role}")]
+    Stopped {
+        /// The service.
+        service: String,
+        /// What was waited for.
+        role: &'static str,
+    },
     /// The peers did not appear in time.
     #[error("`{service}`: {found} of {wanted} {role} after {waited:?}")]
     Timeout {
@@ -434,6 +442,12 @@ pub(crate) fn wait_until(
         let found = count();
         if found >= wanted {
             return Ok(());
+        }
+        if args::stopping() {
+            return Err(BusError::Stopped {
+                service: service.to_string(),
+                role,
+            });
         }
         if start.elapsed() > timeout {
             return Err(BusError::Timeout {
