@@ -15,6 +15,10 @@
 //! # max_record_bytes = 65536  # a longer line of an input file is a bad record
 //! [filter]
 //! states = 15                   # 6 or 15
+//! # tuning = "tuning/hrg.toml"  # a tuning file, e.g. `padstream noise --emit-filter-config`
+//! # initial_attitude_sigma = 1e-5   # and any FilterTuning key inline (over the file's):
+//! # [filter.noise]                  # the default is the scenario's own gyro noise, or
+//! # rate_random_walk = 1.547e-10    # Table 6.1 for telemetry files and recordings
 //! [[node]]
 //! name = "ekf"
 //! kind = "ekf"                  # gyro-replay, star-replay, ekf, gap-detector, batch, product, recorder
@@ -25,6 +29,8 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+use crate::estimators::FilterTuning;
+use crate::estimators::tuning::{TuningError, TuningKeys};
 use crate::formats::bounded_read::{MAX_MAX_RECORD_BYTES, MIN_MAX_RECORD_BYTES};
 use crate::formats::telemetry_dir::TelemetryPaths;
 use crate::formats::validation::InputOptions;
@@ -274,15 +280,14 @@ struct RawSource {
     max_record_bytes: Option<usize>,
 }
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawFilter {
-    #[serde(default = "default_states")]
-    states: u8,
-}
-
-fn default_states() -> u8 {
-    15
+/// The tuning a launch file asks for (`[filter]`): a tuning file and keys written inline,
+/// laid over the source's base by [`crate::nodes::one_process::launch_tuning`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TuningSpec {
+    /// `tuning = "FILE"`, resolved against the launch file's directory.
+    pub file: Option<PathBuf>,
+    /// Every other `FilterTuning` key of `[filter]`; they override the file's.
+    pub keys: TuningKeys,
 }
 
 #[derive(Debug, Deserialize, Default)]
@@ -373,7 +378,7 @@ struct RawLaunch {
     out: PathBuf,
     source: RawSource,
     #[serde(default)]
-    filter: Option<RawFilter>,
+    filter: toml::Table,
     #[serde(default)]
     gaps: RawGaps,
     #[serde(default)]
@@ -405,6 +410,8 @@ pub struct Launch {
     pub input: InputOptions,
     /// Filter states: 6 or 15.
     pub states: u8,
+    /// Filter tuning asked for in `[filter]`.
+    pub tuning: TuningSpec,
     /// Gap detection and splicing.
     pub splice: SpliceConfig,
     /// The product's object names.
@@ -557,10 +564,30 @@ impl Launch {
         splice.splice.gap_threshold_s = splice.gaps.threshold_ns as f64 * 1e-9;
         splice.retention_s = positive("splice.retention", raw.splice.retention, 17_400.0)?;
         splice.timeout_s = positive("splice.timeout", raw.splice.timeout, 1800.0)?;
-        let states = raw.filter.map_or(15, |f| f.states);
-        if states != 6 && states != 15 {
-            return Err(invalid("filter.states", format!("{states} is not 6 or 15")));
-        }
+        let mut filter = raw.filter;
+        let states = match filter.remove("states") {
+            None => 15,
+            Some(toml::Value::Integer(n @ (6 | 15))) => n as u8,
+            Some(v) => return Err(invalid("filter.states", format!("{v} is not 6 or 15"))),
+        };
+        let tuning_file = match filter.remove("tuning") {
+            None => None,
+            Some(toml::Value::String(f)) if !f.is_empty() => Some(base.join(f)),
+            Some(v) => {
+                return Err(invalid(
+                    "filter.tuning",
+                    format!("{v} is not the path of a tuning file"),
+                ));
+            }
+        };
+        let keys = TuningKeys::from_text(&toml::to_string(&filter).unwrap_or_default(), "")
+            .map_err(|e| match e {
+                TuningError::Invalid { key, reason, .. } => {
+                    invalid(&format!("filter.{key}"), reason)
+                }
+                TuningError::Parse { reason, .. } => invalid("filter", reason),
+                e @ TuningError::Io { .. } => invalid("filter", e.to_string()),
+            })?;
         for (i, n) in raw.node.iter().enumerate() {
             if raw.node[..i].iter().any(|m| m.name == n.name) {
                 return Err(invalid(
@@ -673,6 +700,10 @@ impl Launch {
             duration,
             input,
             states,
+            tuning: TuningSpec {
+                file: tuning_file,
+                keys,
+            },
             splice,
             product: raw.product,
             supervision: Supervision { stall_timeout_s },
@@ -680,6 +711,20 @@ impl Launch {
             file: path.to_path_buf(),
         })
     }
+}
+
+/// `text`, a launch file, with its `[filter]` tuning replaced by every key of `tuning` written
+/// inline and no tuning file: what a recorder stores, so that a replay of the recording filters
+/// with the recorded run's tuning wherever its scenario or tuning file went.
+pub fn pin_tuning(text: &str, tuning: &FilterTuning) -> Result<String, String> {
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+    let mut filter =
+        toml::Table::try_from(TuningKeys::all_of(tuning)).map_err(|e| e.to_string())?;
+    if let Some(states) = table.get("filter").and_then(|f| f.get("states")).cloned() {
+        filter.insert("states".into(), states);
+    }
+    table.insert("filter".into(), toml::Value::Table(filter));
+    toml::to_string(&table).map_err(|e| e.to_string())
 }
 
 #[cfg(test)]
@@ -781,6 +826,31 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("filter.states"), "{e}");
+        for (filter, says) in [
+            (
+                "[filter.noise]\nangle_random_walk = -1.0\n",
+                "key `filter.noise.angle_random_walk`: -1 is not positive",
+            ),
+            (
+                "[filter]\nscale_factor_wlak = 1e-9\n",
+                "`scale_factor_wlak`",
+            ),
+            (
+                "[filter]\ntuning = 3\n",
+                "key `filter.tuning`: 3 is not the path",
+            ),
+        ] {
+            let e = parse(&(GOOD.to_string() + filter)).unwrap_err().to_string();
+            assert!(e.contains(says), "{e}");
+        }
+        let l = parse(
+            &(GOOD.to_string()
+                + "[filter]\nstates = 6\ntuning = \"t/k.toml\"\ninitial_attitude_sigma = 1e-5\n"),
+        )
+        .unwrap();
+        assert_eq!(l.states, 6);
+        assert!(l.tuning.file.as_ref().unwrap().ends_with("t/k.toml"));
+        assert_eq!(l.tuning.keys.given(), vec!["initial_attitude_sigma"]);
         let lonely = GOOD.to_string() + "[[node]]\nname = \"gd\"\nkind = \"gap-detector\"\n";
         let e = parse(&lonely).unwrap_err().to_string();
         assert!(e.contains("go together"), "{e}");

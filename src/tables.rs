@@ -164,12 +164,16 @@ fn run_scenario(dir: &Path, name: &str, seed: Option<u64>) -> Result<Outcome, Ta
         let e: Vec<Estimate> = p.rows.iter().map(|r| r.estimate).collect();
         spliced.push((whole(&e), has_gaps.then(|| gap_only(&e))));
     }
-    let product =
-        crate::nodes::one_process::product_rows(&d, 15, &crate::launch::SpliceConfig::default())
-            .map_err(|e| TablesError::Pipeline {
-                scenario: name.to_string(),
-                reason: e.to_string(),
-            })?;
+    let product = crate::nodes::one_process::product_rows(
+        &d,
+        15,
+        &crate::launch::SpliceConfig::default(),
+        tuning,
+    )
+    .map_err(|e| TablesError::Pipeline {
+        scenario: name.to_string(),
+        reason: e.to_string(),
+    })?;
     let e: Vec<Estimate> = product.rows.iter().map(|r| r.estimate).collect();
     let streamed = (whole(&e), has_gaps.then(|| gap_only(&e)));
     let target = s

@@ -17,7 +17,8 @@ fn data_lines(path: &Path) -> Vec<String> {
 }
 
 /// Every launch file's whole-span pointing bound (″) and its number of starless intervals.
-/// Each run is seeded, so its figure is fixed (the comment); the bound is that figure + 25 %,
+/// Each run is seeded and filtered with its scenario's own gyro noise (Table 6.1 where the
+/// scenario lacks N or K), so its figure is fixed (the comment); the bound is that figure + 25 %,
 /// room for a deliberate change of tuning or noise draw and none for a broken estimator or
 /// splice (which give arcseconds to arcminutes more). Lower is never a failure. A new launch
 /// file needs its line here.
@@ -36,22 +37,22 @@ const LAUNCH_FILES: [(&str, f64, usize); 30] = [
     ("nominal_jitter", 0.86, 0),          // 0.682″
     ("one_day", 0.96, 7),                 // 0.764″
     ("replay-files", 0.59, 1),            // 0.468″
-    ("rtw_scan_hrg", 0.57, 0),            // 0.451″
+    ("rtw_scan_hrg", 0.52, 0),            // 0.413″
     ("rtw_starless_0000", 0.61, 0),       // 0.484″
     ("rtw_starless_0500", 0.78, 1),       // 0.623″
     ("rtw_starless_1000", 1.79, 1),       // 1.428″
     ("rtw_starless_1500", 5.34, 1),       // 4.268″
     ("rtw_starless_2000", 7.01, 1),       // 5.602″
-    ("rtw_starless_2000_hrg", 1.60, 1),   // 1.275″
+    ("rtw_starless_2000_hrg", 0.89, 1),   // 0.711″
     ("star_vectors", 0.50, 0),            // 0.397″
     ("starless_800", 1.36, 1),            // 1.085″
-    ("starless_800_hrg", 0.68, 1),        // 0.541″
+    ("starless_800_hrg", 0.56, 1),        // 0.444″
     ("starless_sweep_0000", 0.58, 0),     // 0.463″
     ("starless_sweep_0500", 0.95, 1),     // 0.753″
     ("starless_sweep_1000", 2.52, 1),     // 2.010″
     ("starless_sweep_1500", 4.03, 1),     // 3.219″
     ("starless_sweep_2000", 8.86, 1),     // 7.082″
-    ("starless_sweep_2000_hrg", 1.61, 1), // 1.289″
+    ("starless_sweep_2000_hrg", 1.13, 1), // 0.907″
 ];
 
 #[test]

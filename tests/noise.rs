@@ -282,6 +282,43 @@ fn filter_config_round_trip() {
         10.0 * truth.rate_random_walk
     );
     let fitted = estimate("fitted", Some(&config));
+    // The same file as a launch file's `[filter] tuning`: the pipeline over the same data
+    // (telemetry files: the base is Table 6.1, as for `estimate`) makes the same rows.
+    let launch = tmp.path().join("launch.toml");
+    let text = std::fs::read_to_string("launch/nominal.toml")
+        .unwrap()
+        .replace(
+            "scenario = \"scenarios/nominal.toml\"",
+            &format!("data = \"{d}\""),
+        )
+        .replace("[filter]\n", "[filter]\ntuning = \"fitted.toml\"\n");
+    std::fs::write(&launch, text).unwrap();
+    let run = tmp.path().join("run");
+    ok(padstream(&[
+        "run",
+        "--offline",
+        launch.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+    ]));
+    let rows = |p: &std::path::Path| -> Vec<String> {
+        let text = std::fs::read_to_string(p).unwrap();
+        text.lines()
+            .filter(|l| !l.starts_with('#'))
+            .map(str::to_string)
+            .collect()
+    };
+    assert!(
+        rows(&run.join("product.csv")) == rows(&fitted),
+        "the launched tuning file gave other rows than estimate --filter-config"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        summary["tuning"]["file"]["keys"].as_array().unwrap().len(),
+        3,
+        "{summary}"
+    );
     let detuned = estimate("detuned", Some(&detuned));
     // The default tuning is the Table 6.1 noise the nominal scenario simulates.
     let truth = estimate("true", None);

@@ -179,7 +179,9 @@ pub fn batch<const C: usize, const N: usize>(
     let mut prior_info = SMatrix::<f64, N, N>::zeros();
     for i in 0..N {
         let sigma = match i {
-            0..3 => measurement.sigma_rad[i],
+            0..3 => tuning
+                .initial_attitude_sigma
+                .unwrap_or(measurement.sigma_rad[i]),
             3..6 => tuning.initial_bias_sigma,
             _ => tuning.initial_calibration_sigma,
         };

@@ -76,6 +76,9 @@ impl<const C: usize> Ekf<C> {
     /// Initialises from a valid star frame (algorithms.md §4): `q̂ = p`, `b̂ = k̂ = m̂ = 0`,
     /// `P0 = diag(σ_star², σ_b0², σ_c0²)`.
     pub fn new(time: MissionTime, star: &StarMeasurement, tuning: FilterTuning) -> Self {
+        let attitude_sigma = tuning
+            .initial_attitude_sigma
+            .map_or(star.sigma_rad, Vector3::repeat);
         let mut sigma = SVector::<f64, C>::zeros();
         for i in 0..C {
             sigma[i] = if i < 3 {
@@ -89,7 +92,7 @@ impl<const C: usize> Ekf<C> {
             attitude: star.attitude,
             calibration: Calibration::<C>::zeros(),
             covariance: Covariance::diagonal(
-                star.sigma_rad.component_mul(&star.sigma_rad),
+                attitude_sigma.component_mul(&attitude_sigma),
                 sigma.component_mul(&sigma),
             ),
             initial_calibration_sigma: sigma,

@@ -11,6 +11,7 @@ pub mod ekf;
 pub mod events;
 pub mod model;
 pub mod smoother;
+pub mod tuning;
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -59,6 +60,10 @@ pub struct FilterTuning {
     pub initial_bias_sigma: f64,
     /// Initial 1-sigma of each scale factor and misalignment (default 0.02).
     pub initial_calibration_sigma: f64,
+    /// Initial 1-sigma of each attitude error component, rad (default: absent, the first
+    /// star frame's own sigma per axis, as in algorithms.md §4).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial_attitude_sigma: Option<f64>,
 }
 
 impl Default for FilterTuning {
@@ -69,6 +74,7 @@ impl Default for FilterTuning {
             misalignment_walk: 1e-8,
             initial_bias_sigma: 3.0 * ARCSEC,
             initial_calibration_sigma: 0.02,
+            initial_attitude_sigma: None,
         }
     }
 }

@@ -188,7 +188,9 @@ pub fn recorded_topics(splices: bool) -> Vec<(Topic, &'static str)> {
 pub struct Header {
     /// The launch file of the recorded run, as given.
     pub launch_path: String,
-    /// Its text, so that a replay runs the same configuration.
+    /// Its text, so that a replay runs the same configuration; the recorder writes the run's
+    /// resolved tuning into its `[filter]` ([`crate::launch::pin_tuning`]), since the scenario
+    /// or tuning file it came from may not travel with the recording.
     pub launch_text: String,
     /// Mission time 0 (TAI label).
     pub epoch: String,

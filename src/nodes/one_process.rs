@@ -10,7 +10,9 @@ use std::path::{Path, PathBuf};
 use padstream_messages::wire;
 use serde_json::json;
 
+use crate::estimators::tuning::{Tuning, TuningError, TuningKeys};
 use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
+use crate::formats::bounded_read::{SMALL_FILE_LIMIT, read_small_text};
 use crate::formats::recording::Recording;
 use crate::formats::sensor_input::gyro_epoch;
 use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry_files};
@@ -42,6 +44,9 @@ pub enum RunError {
     /// The telemetry could not be read.
     #[error(transparent)]
     Read(#[from] ReadError),
+    /// The filter tuning is unusable.
+    #[error(transparent)]
+    Tuning(#[from] TuningError),
     /// The recording could not be read.
     #[error(transparent)]
     Recording(#[from] crate::formats::recording::RecordingError),
@@ -149,6 +154,37 @@ pub fn load_source_reported(
     ))
 }
 
+/// Reads and checks a tuning file (at most 1 MiB): `[noise]` and the other keys of
+/// [`FilterTuning`], each optional, as `padstream noise --emit-filter-config` prints them.
+pub fn read_tuning_file(path: &Path) -> Result<TuningKeys, TuningError> {
+    let file = path.display().to_string();
+    let text = read_small_text(path, SMALL_FILE_LIMIT).map_err(|source| TuningError::Io {
+        file: file.clone(),
+        source,
+    })?;
+    TuningKeys::from_text(&text, &file)
+}
+
+/// The tuning every filter and batch of a launch file's run uses: the base (a simulated
+/// scenario's own gyro noise; Table 6.1 for telemetry files and recordings, whose recorder
+/// wrote the recorded run's tuning into the launch text), the `[filter] tuning` file over it,
+/// the keys of `[filter]` over that. Each node resolves it from the same files, and the
+/// launcher checks it before any node starts.
+pub fn launch_tuning(launch: &Launch) -> Result<Tuning, RunError> {
+    let base = match &launch.source {
+        Source::Scenario(path) => Tuning::of_scenario(
+            &Scenario::from_file(path)?.gyro.noise,
+            &path.display().to_string(),
+        ),
+        Source::Files(_) | Source::Recording(_) => Tuning::table_6_1(),
+    };
+    let file = match &launch.tuning.file {
+        Some(p) => Some((p.as_path(), read_tuning_file(p)?)),
+        None => None,
+    };
+    Ok(base.layered(file.as_ref().map(|(p, k)| (*p, k)), &launch.tuning.keys))
+}
+
 /// Checks every input of a launch file's source as its nodes will read it, before any of them
 /// starts, so that a bad input is one clear message at once rather than one per node after
 /// they have started: a scenario is parsed and configured (not simulated); telemetry files
@@ -156,6 +192,7 @@ pub fn load_source_reported(
 /// but under `fail` it is the error here); a recording is read and its checksums and digest
 /// checked. Returns what was checked, for the log.
 pub fn check_source(launch: &Launch) -> Result<String, RunError> {
+    launch_tuning(launch)?;
     match &launch.source {
         Source::Scenario(path) => {
             scenario_file(launch, path)?.sim_config()?;
@@ -327,9 +364,11 @@ pub fn ekf_rows(estimates: &[Estimate]) -> Vec<ProductRow> {
 /// every gap (`gaps`: cause, start, end, method, consistency, rows, latencies, and with truth
 /// the gap-only metrics of the EKF and of the product) and, when the source has truth, the
 /// metrics over the whole run and over the starless samples.
+#[allow(clippy::too_many_arguments)]
 pub fn write_summary(
     out: &Path,
     launch: &Launch,
+    tuning: &Tuning,
     data: &SimData,
     ekf: &[Estimate],
     rows: &[ProductRow],
@@ -353,6 +392,7 @@ pub fn write_summary(
     }
     let summary = builder.finish(
         launch,
+        tuning,
         gaps,
         counts.nodes.clone(),
         counts.supervision.clone(),
@@ -378,10 +418,13 @@ pub struct RunCounts {
 }
 
 /// The filter's estimates of a run's telemetry, as the ekf node computes them.
-pub fn run_filter(launch: &Launch, data: &SimData) -> Result<(Vec<Estimate>, Counters), RunError> {
+pub fn run_filter(
+    launch: &Launch,
+    data: &SimData,
+    tuning: FilterTuning,
+) -> Result<(Vec<Estimate>, Counters), RunError> {
     let gyro: Vec<wire::GyroSample> = data.gyro.iter().map(gyro_to_wire).collect();
     let stars: Vec<wire::StarFrame> = data.stars.iter().map(star_to_wire).collect();
-    let tuning = FilterTuning::default();
     Ok(if launch.states == 6 {
         filter::<C6>(&gyro, &stars, tuning)?
     } else {
@@ -405,8 +448,12 @@ pub struct RunProducts {
 
 /// The product rows and gap summaries of a splicing run, computed in one process by the
 /// nodes' logic in stream order.
-pub fn spliced_rows(launch: &Launch, data: &SimData) -> Result<RunProducts, RunError> {
-    product_rows(data, launch.states, &launch.splice)
+pub fn spliced_rows(
+    launch: &Launch,
+    data: &SimData,
+    tuning: FilterTuning,
+) -> Result<RunProducts, RunError> {
+    product_rows(data, launch.states, &launch.splice, tuning)
 }
 
 /// What the splicing pipeline (filter of `states` states, gap detector, batch node, product)
@@ -416,10 +463,10 @@ pub fn product_rows(
     data: &SimData,
     states: u8,
     c: &crate::launch::SpliceConfig,
+    tuning: FilterTuning,
 ) -> Result<RunProducts, RunError> {
     let gyro: Vec<wire::GyroSample> = data.gyro.iter().map(gyro_to_wire).collect();
     let stars: Vec<wire::StarFrame> = data.stars.iter().map(star_to_wire).collect();
-    let tuning = FilterTuning::default();
     let run = if states == 6 {
         stream_offline::<C6>(&gyro, &stars, tuning, c.gaps, c.splice, c.retention_s)?
     } else {
@@ -455,6 +502,7 @@ pub fn product_rows(
 /// launch file's `out`).
 pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, RunError> {
     let out = out.map_or_else(|| launch.out.clone(), Path::to_path_buf);
+    let tuning = launch_tuning(launch)?;
     let (data, epoch, inputs) = load_source_reported(launch)?;
     let RunProducts {
         estimates,
@@ -462,9 +510,9 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
         rows,
         gaps,
     } = if launch.splices() {
-        spliced_rows(launch, &data)?
+        spliced_rows(launch, &data, tuning.values)?
     } else {
-        let (estimates, counters) = run_filter(launch, &data)?;
+        let (estimates, counters) = run_filter(launch, &data, tuning.values)?;
         RunProducts {
             rows: ekf_rows(&estimates),
             estimates,
@@ -489,7 +537,9 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
         inputs,
         supervision: serde_json::Value::Null,
     };
-    let summary_path = write_summary(&out, launch, &data, &estimates, &rows, &gaps, &counts)?;
+    let summary_path = write_summary(
+        &out, launch, &tuning, &data, &estimates, &rows, &gaps, &counts,
+    )?;
     Ok(RunOutput {
         product,
         summary: summary_path,

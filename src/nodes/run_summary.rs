@@ -11,6 +11,7 @@ use serde_json::json;
 
 use crate::attitude::{Quat, attitude_error};
 use crate::estimators::Estimate;
+use crate::estimators::tuning::Tuning;
 use crate::formats::validation::InputReport;
 use crate::launch::Launch;
 use crate::metrics::{Accumulator, Metrics, in_gaps};
@@ -144,6 +145,7 @@ impl SummaryBuilder {
     pub fn finish(
         &self,
         launch: &Launch,
+        tuning: &Tuning,
         gaps: &[GapSummary],
         nodes: serde_json::Value,
         supervision: serde_json::Value,
@@ -169,6 +171,7 @@ impl SummaryBuilder {
             "launch": launch.name,
             "launch_file": launch.file.display().to_string(),
             "filter": format!("ekf{}", launch.states),
+            "tuning": tuning.to_json(),
             "splice": launch.splices().then(|| launch.splice.splice.method.to_string()),
             "gyro_samples": f.gyro_samples,
             "star_frames": f.star_frames,

@@ -9,9 +9,10 @@
 use std::time::Duration;
 
 use clap::Parser;
-use padstream::estimators::{C6, C15, FilterTuning};
+use padstream::estimators::{C6, C15};
 use padstream::launch::Launch;
 use padstream::nodes::message_conversions::splice_to_chunks;
+use padstream::nodes::one_process::launch_tuning;
 use padstream::nodes::splice_engine::{Served, SpliceEngine};
 use padstream::offline::DetectedGap;
 use padstream::time::MissionTime;
@@ -69,7 +70,7 @@ fn main() -> anyhow::Result<()> {
     p.server.wait_for_clients(1, timeout)?;
     p.inputs.wait_for_publishers(timeout)?;
     let c = launch.splice;
-    let tuning = FilterTuning::default();
+    let tuning = launch_tuning(&launch)?.values;
     let counters = if launch.states == 6 {
         run(
             &p,

@@ -9,6 +9,7 @@ use clap::Parser;
 use padstream::estimators::{C6, C15, FilterTuning};
 use padstream::nodes::filter_node::FilterNode;
 use padstream::nodes::message_conversions::estimate_to_wire;
+use padstream::nodes::one_process::launch_tuning;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::sensors::SensorInputs;
 use padstream_bus::{Health, NodeCounters, Sender, WaitSet};
@@ -47,17 +48,22 @@ fn main() -> anyhow::Result<()> {
         .out_end
         .wait_for_subscribers(cli.node.consumers, timeout)?;
     let health = bus.health();
+    let tuning = launch_tuning(&launch)?.values;
     let counters = if launch.states == 6 {
-        run::<C6>(&ports, health)?
+        run::<C6>(&ports, health, tuning)?
     } else {
-        run::<C15>(&ports, health)?
+        run::<C15>(&ports, health, tuning)?
     };
     println!("{}", counters.json_line("ekf"));
     Ok(())
 }
 
-fn run<const C: usize>(p: &Ports, health: &Health) -> anyhow::Result<NodeCounters> {
-    let mut node = FilterNode::<C>::new(FilterTuning::default());
+fn run<const C: usize>(
+    p: &Ports,
+    health: &Health,
+    tuning: FilterTuning,
+) -> anyhow::Result<NodeCounters> {
+    let mut node = FilterNode::<C>::new(tuning);
     let mut estimates = Vec::new();
     let (mut gyro_done, mut star_done) = (false, false);
     let mut counters = NodeCounters::default();

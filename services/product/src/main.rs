@@ -10,7 +10,7 @@ use std::collections::HashMap;
 
 use anyhow::Context;
 use padstream::nodes::message_conversions::estimate_from_wire;
-use padstream::nodes::one_process::{load_source_reported, source_epoch};
+use padstream::nodes::one_process::{launch_tuning, load_source_reported, source_epoch};
 use padstream::nodes::product_assembly::{ProductAssembler, SegmentBuilder};
 use padstream::nodes::product_files::ProductFiles;
 use padstream::nodes::run_outputs::GAPS_FILE;
@@ -263,8 +263,10 @@ fn main() -> anyhow::Result<()> {
         write_receipts(path, &receipts)?;
     }
     // The launcher adds the nodes' counters and its supervision record, and commits it.
+    let tuning = launch_tuning(&launch)?;
     let summary = summary.finish(
         &launch,
+        &tuning,
         &gaps,
         serde_json::Value::Null,
         serde_json::Value::Null,

@@ -12,7 +12,8 @@ use clap::Parser;
 use iceoryx2::prelude::ZeroCopySend;
 use padstream::formats::bounded_read::{SMALL_FILE_LIMIT, read_small_text};
 use padstream::formats::recording::{Header, Message, Recorder, recorded_topics};
-use padstream::nodes::one_process::source_epoch;
+use padstream::launch::pin_tuning;
+use padstream::nodes::one_process::{launch_tuning, source_epoch};
 use padstream_bus::args::NodeArgs;
 use padstream_bus::{Bus, NodeCounters, Receiver, WaitGuard, WaitSet};
 use padstream_messages::topics::{Stream, Topic, qos};
@@ -131,6 +132,9 @@ fn main() -> anyhow::Result<()> {
     let path = cli.file.clone().unwrap_or_else(|| out.join(RECORDING_FILE));
     let launch_text = read_small_text(&cli.node.launch, SMALL_FILE_LIMIT)
         .with_context(|| format!("reading {}", cli.node.launch.display()))?;
+    let launch_text = pin_tuning(&launch_text, &launch_tuning(&launch)?.values)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("{}: writing its tuning inline", cli.node.launch.display()))?;
     let header = Header {
         launch_path: cli.node.launch.display().to_string(),
         launch_text,

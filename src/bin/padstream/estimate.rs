@@ -6,14 +6,14 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use padstream::estimators::FilterTuning;
-use padstream::formats::bounded_read::{
-    DEFAULT_MAX_RECORD_BYTES, SMALL_FILE_LIMIT, read_small_text,
-};
+use padstream::estimators::tuning::{Tuning, TuningKeys};
+use padstream::formats::bounded_read::DEFAULT_MAX_RECORD_BYTES;
 use padstream::formats::csv::{FileMeta, read_csv};
 use padstream::formats::telemetry_dir::{read_telemetry, write_product};
 use padstream::formats::validation::InputOptions;
 use padstream::launch::InputArgs;
 use padstream::metrics::{format_table, in_gaps, metrics};
+use padstream::nodes::one_process::read_tuning_file;
 use padstream::offline::{Method, ProductRow, Source, SpliceSettings, estimate, splice};
 
 /// Arguments of `padstream estimate`.
@@ -35,7 +35,8 @@ pub struct EstimateArgs {
     /// Output file (padstream-attitude/1 CSV); default DATA/attitude_<method>.csv.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Filter tuning (TOML, keys of `FilterTuning`); default: Table 6.1 noise.
+    /// Filter tuning file (TOML: `[noise]` and the other keys of `FilterTuning`, each optional,
+    /// e.g. `padstream noise --emit-filter-config`); the keys it leaves out are Table 6.1's.
     #[arg(long)]
     filter_config: Option<PathBuf>,
     /// Data used before each starless interval by the splice, s.
@@ -51,16 +52,17 @@ pub struct EstimateArgs {
     input: InputArgs,
 }
 
-/// Reads a filter configuration file.
+/// The tuning of `estimate`: Table 6.1, with the keys of a tuning file over it (the format of
+/// `[filter] tuning` in a launch file, e.g. `padstream noise --emit-filter-config`).
 pub fn tuning(path: Option<&Path>) -> anyhow::Result<FilterTuning> {
-    let Some(path) = path else {
-        return Ok(FilterTuning::default());
+    let file = match path {
+        Some(p) => Some((p, read_tuning_file(p)?)),
+        None => None,
     };
-    let text = read_small_text(path, SMALL_FILE_LIMIT)
-        .with_context(|| format!("reading {}", path.display()))?;
-    let t: FilterTuning = toml::from_str(&text)
-        .with_context(|| format!("{}: invalid filter config", path.display()))?;
-    Ok(t)
+    let t =
+        Tuning::table_6_1().layered(file.as_ref().map(|(p, k)| (*p, k)), &TuningKeys::default());
+    tracing::info!(tuning = %t.to_json(), "filter tuning");
+    Ok(t.values)
 }
 
 fn spinner(msg: &str) -> anyhow::Result<ProgressBar> {
