@@ -344,6 +344,19 @@ pub struct ProductConfig {
     /// `OBJECT_ID`, the international designator (default `2003-002A`, ICESat's).
     #[serde(default = "default_object_id")]
     pub object_id: String,
+    /// The definitive product's smoother gives every row at least this much data after it, s
+    /// of mission time (default 1500; [`crate::estimators::windowed`]).
+    #[serde(default = "default_lag")]
+    pub lag: f64,
+    /// It releases rows in blocks of this many s of mission time (default 1500): a row leaves
+    /// between `lag` and `lag + step` after its epoch, and the smoother's work is
+    /// `(lag + step) / step` times a whole-span smoother's.
+    #[serde(default = "default_lag")]
+    pub step: f64,
+}
+
+fn default_lag() -> f64 {
+    crate::estimators::windowed::DEFAULT_LAG_S
 }
 
 fn default_object_name() -> String {
@@ -359,6 +372,8 @@ impl Default for ProductConfig {
         ProductConfig {
             object_name: default_object_name(),
             object_id: default_object_id(),
+            lag: default_lag(),
+            step: default_lag(),
         }
     }
 }
@@ -628,6 +643,14 @@ impl Launch {
                         n.name
                     ),
                 ));
+            }
+        }
+        for (key, v) in [
+            ("product.lag", raw.product.lag),
+            ("product.step", raw.product.step),
+        ] {
+            if !(v.is_finite() && (1.0..=86_400.0).contains(&v)) {
+                return Err(invalid(key, format!("{v} is not between 1 and 86400 s")));
             }
         }
         let stall_timeout_s = match raw.supervision.stall_timeout {

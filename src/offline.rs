@@ -206,6 +206,11 @@ pub fn detect_gaps(
 pub enum Source {
     /// The forward filter.
     Ekf,
+    /// The quicklook's filter row inside a starless interval: more than the gap threshold since
+    /// the last star update, so it drifts; the definitive product replaces it.
+    Starless,
+    /// The definitive product's windowed RTS smoother (outside starless intervals).
+    Smoothed,
     /// A splice over a starless interval, by this method.
     Splice(Method),
     /// Inside a starless interval whose splice failed its consistency check or did not run:
@@ -217,6 +222,8 @@ impl fmt::Display for Source {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Source::Ekf => f.write_str("ekf"),
+            Source::Starless => f.write_str("starless"),
+            Source::Smoothed => f.write_str("smoothed"),
             Source::Splice(m) => write!(f, "splice:{m}"),
             Source::Degraded => f.write_str("degraded"),
         }

@@ -169,6 +169,7 @@ fn run_scenario(dir: &Path, name: &str, seed: Option<u64>) -> Result<Outcome, Ta
         15,
         &crate::launch::SpliceConfig::default(),
         tuning,
+        &crate::launch::ProductConfig::default(),
     )
     .map_err(|e| TablesError::Pipeline {
         scenario: name.to_string(),

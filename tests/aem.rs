@@ -48,23 +48,11 @@ fn expected_epoch(ns: i64) -> String {
     )
 }
 
-#[test]
-fn aem_product_parses_and_equals_the_csv_product() {
-    let dir = tempfile::tempdir().unwrap();
-    let streamed = dir.path().join("streamed");
-    let o = Command::new(env!("CARGO_BIN_EXE_padstream"))
-        .args([
-            "launch",
-            "launch/replay-files.toml",
-            "--out",
-            streamed.to_str().unwrap(),
-        ])
-        .env("RUST_LOG", "warn")
-        .env("SOURCE_DATE_EPOCH", SOURCE_DATE_EPOCH)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let text = std::fs::read_to_string(streamed.join("product.aem")).unwrap();
+/// Reads `dir/stem.aem` with the independent parser and checks it against `dir/stem.csv`: one
+/// segment per run of equal source (`want`), each row's epoch and quaternion bit for bit.
+/// Returns the AEM's text.
+fn check_aem(dir: &Path, stem: &str, want: &[&str]) -> String {
+    let text = std::fs::read_to_string(dir.join(format!("{stem}.aem"))).unwrap();
     assert!(
         text.contains("\nCREATION_DATE = 2026-12-15T00:00:00.000\n"),
         "{}",
@@ -80,7 +68,7 @@ fn aem_product_parses_and_equals_the_csv_product() {
     assert_eq!(aem.version, "2.0");
     assert_eq!(aem.header.originator, "padstream");
 
-    let rows = csv_rows(&streamed.join("product.csv"));
+    let rows = csv_rows(&dir.join(format!("{stem}.csv")));
     // One segment per run of equal source in the CSV (an hour of rows at most; ten minutes here).
     let mut runs: Vec<&str> = Vec::new();
     for r in &rows {
@@ -88,7 +76,7 @@ fn aem_product_parses_and_equals_the_csv_product() {
             runs.push(&r.source);
         }
     }
-    assert_eq!(runs, ["ekf", "splice:rts15", "ekf"]);
+    assert_eq!(runs, want);
     assert_eq!(aem.body.segment.len(), runs.len());
 
     let mut k = 0;
@@ -138,7 +126,35 @@ fn aem_product_parses_and_equals_the_csv_product() {
             k += 1;
         }
     }
-    assert_eq!(k, rows.len(), "every product row is in the AEM");
+    assert_eq!(k, rows.len(), "every {stem} row is in the AEM");
+
+    text
+}
+
+#[test]
+fn aem_product_parses_and_equals_the_csv_product() {
+    let dir = tempfile::tempdir().unwrap();
+    let streamed = dir.path().join("streamed");
+    let o = Command::new(env!("CARGO_BIN_EXE_padstream"))
+        .args([
+            "launch",
+            "launch/replay-files.toml",
+            "--out",
+            streamed.to_str().unwrap(),
+        ])
+        .env("RUST_LOG", "warn")
+        .env("SOURCE_DATE_EPOCH", SOURCE_DATE_EPOCH)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The definitive product: the smoother's rows around the splice; the quicklook: the
+    // filter's, starless past the gap threshold.
+    let text = check_aem(
+        &streamed,
+        "product",
+        &["smoothed", "splice:rts15", "smoothed"],
+    );
+    check_aem(&streamed, "quicklook", &["ekf", "starless", "ekf"]);
 
     // The offline run writes the same AEM, byte for byte.
     let offline = dir.path().join("offline");
@@ -156,6 +172,10 @@ fn aem_product_parses_and_equals_the_csv_product() {
         .unwrap();
     assert!(o.status.success());
     assert!(std::fs::read(offline.join("product.aem")).unwrap() == text.as_bytes());
+    assert!(
+        std::fs::read(offline.join("quicklook.aem")).unwrap()
+            == std::fs::read(streamed.join("quicklook.aem")).unwrap()
+    );
     // Without SOURCE_DATE_EPOCH the creation date is now; the rest is unchanged.
     let now = dir.path().join("now");
     ok(padstream(&[

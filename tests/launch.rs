@@ -112,8 +112,9 @@ fn every_launch_file_runs_offline() {
 #[test]
 fn offline_pipeline_equals_the_estimator_on_the_same_data() {
     // The default launch file simulates starless_800.toml and splices rts15 over its gap;
-    // simulate it by hand, estimate with ekf15 spliced by rts15 over the whole history, and
-    // compare the product records (the headers name different commands): the bounded,
+    // simulate it by hand and estimate with ekf15, and with ekf15 spliced by rts15 over the
+    // whole history. The quicklook is the filter's rows (its starless rows flagged), and the
+    // definitive product's splice rows are the offline splice's, line for line: the bounded,
     // streamed splice equals the offline one.
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
@@ -132,24 +133,45 @@ fn offline_pipeline_equals_the_estimator_on_the_same_data() {
         "--out",
         data.to_str().unwrap(),
     ]));
-    let est = tmp.path().join("ekf15.csv");
-    ok(padstream(&[
-        "estimate",
-        "--data",
-        data.to_str().unwrap(),
-        "--method",
-        "ekf15",
-        "--splice",
-        "rts15",
-        "--out",
-        est.to_str().unwrap(),
-    ]));
-    let a = data_lines(&run.join("product.csv"));
-    let b = data_lines(&est);
-    assert_eq!(a.len(), b.len());
+    let estimate = |name: &str, extra: &[&str]| {
+        let out = tmp.path().join(name);
+        let mut args = vec![
+            "estimate",
+            "--data",
+            data.to_str().unwrap(),
+            "--method",
+            "ekf15",
+        ];
+        args.extend(extra);
+        args.extend(["--out", out.to_str().unwrap()]);
+        ok(padstream(&args));
+        data_lines(&out)
+    };
+    let ekf = estimate("ekf15.csv", &[]);
+    let spliced = estimate("ekf15+rts15.csv", &["--splice", "rts15"]);
+    let quicklook: Vec<String> = data_lines(&run.join("quicklook.csv"))
+        .iter()
+        .map(|l| l.replace(",starless,", ",ekf,"))
+        .collect();
+    assert_eq!(quicklook.len(), ekf.len());
     assert!(
-        a == b,
-        "the offline pipeline's product differs from the estimator's"
+        quicklook == ekf,
+        "the quicklook differs from the estimator's ekf15"
+    );
+    let product = data_lines(&run.join("product.csv"));
+    assert_eq!(product.len(), spliced.len());
+    let mut splice_rows = 0;
+    for (a, b) in product.iter().zip(&spliced) {
+        if a.starts_with("time_ns") || a.contains(",splice:rts15,") {
+            assert_eq!(a, b, "a splice row differs from the offline splice's");
+            splice_rows += usize::from(!a.starts_with("time_ns"));
+        } else {
+            assert!(a.contains(",smoothed,"), "{a}");
+        }
+    }
+    assert!(
+        splice_rows > 7900,
+        "{splice_rows} splice rows for an 800 s gap"
     );
 }
 

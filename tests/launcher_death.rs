@@ -17,7 +17,7 @@ fn a_killed_launcher_takes_its_nodes_along_and_clean_removes_its_memory() {
     let dir = tmp.path().join("orphaned");
     let mut launcher = launch_default_paced(&dir, &[]);
     let pid = launcher.id();
-    wait_for_rows(&dir.join("product.csv.partial"), 200);
+    wait_for_rows(&dir.join("quicklook.csv.partial"), 200);
     launcher.kill().unwrap();
     launcher.wait().unwrap();
     assert_eq!(

@@ -309,7 +309,7 @@ fn filter_config_round_trip() {
             .collect()
     };
     assert!(
-        rows(&run.join("product.csv")) == rows(&fitted),
+        rows(&run.join("quicklook.csv")) == rows(&fitted),
         "the launched tuning file gave other rows than estimate --filter-config"
     );
     let summary: serde_json::Value =

@@ -112,8 +112,9 @@ fn a_killed_node_fails_the_run_and_leaves_the_previous_product_untouched() {
     // Without recovery: the failure must end the run (recovery is tests/supervision.rs's).
     let launcher = launch_default_paced(&dir, &["--restart", "never"]);
     let pid = launcher.id();
-    // The kill lands mid-stream: product rows exist before it is sent.
-    let partial = dir.join("product.csv.partial");
+    // The kill lands mid-stream: quicklook rows (the filter's, written as they come) exist
+    // before it is sent.
+    let partial = dir.join("quicklook.csv.partial");
     let before = wait_for_rows(&partial, 200);
     let pattern = format!("padstream-ekf --launch launch/default.toml --prefix r{pid}x");
     let status = Command::new("pkill")
@@ -197,8 +198,8 @@ fn ctrl_c_stops_the_run_and_cleans_up() {
         }
     }
     assert!(started, "the run's six nodes did not start");
-    // The signal lands mid-stream: product rows exist before it is sent.
-    let product = tmp.path().join("interrupted").join("product.csv.partial");
+    // The signal lands mid-stream: quicklook rows exist before it is sent.
+    let product = tmp.path().join("interrupted").join("quicklook.csv.partial");
     let before = wait_for_rows(&product, 200);
     let status = Command::new("kill")
         .args(["-INT", &pid.to_string()])

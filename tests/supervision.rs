@@ -434,7 +434,7 @@ fn a_lost_optional_recorder_leaves_an_incomplete_recording_and_a_complete_run() 
     let (csv, aem) = product_files(&reference);
     let out = tmp.path().join("run");
     let run = Launched::start(&launch, &out, 100.0);
-    wait_for_rows(&out.join("product.csv.partial"), 5000);
+    wait_for_rows(&out.join("quicklook.csv.partial"), 5000);
     run.signal("-KILL", "recorder", 1);
     let pid = run.child.id();
     let (status, stdout, stderr) = run.finish();

@@ -15,6 +15,9 @@ pub enum Topic {
     Star,
     /// [`crate::wire::AttitudeEstimate`]s of the filter node (or a plug-in filter).
     AttitudeEkf,
+    /// [`crate::wire::AttitudeEstimate`]s of the filter node's windowed smoother: one per gyro
+    /// epoch, a fixed lag of mission time behind the filter's (the definitive product's rows).
+    AttitudeSmoothed,
     /// [`crate::wire::SplicedChunk`]s of the batch node (the segments it answered).
     AttitudeSplice,
     /// [`crate::wire::GapEvent`]s of the gap detector.
@@ -38,6 +41,8 @@ pub enum Stream {
     Star,
     /// The filter's estimates.
     AttitudeEkf,
+    /// The smoother's estimates.
+    AttitudeSmoothed,
     /// The gap detector's events (its watermark: no gap not yet announced starts before it).
     Gap,
     /// The batch node's spliced segments.
@@ -51,6 +56,7 @@ impl Topic {
             Topic::Gyro => "gyro",
             Topic::Star => "star",
             Topic::AttitudeEkf => "attitude/ekf",
+            Topic::AttitudeSmoothed => "attitude/smoothed",
             Topic::AttitudeSplice => "attitude/splice",
             Topic::Gap => "gap",
             Topic::Splice => "splice",
@@ -58,11 +64,13 @@ impl Topic {
             Topic::End(Stream::Gyro) => "gyro/end",
             Topic::End(Stream::Star) => "star/end",
             Topic::End(Stream::AttitudeEkf) => "attitude/ekf/end",
+            Topic::End(Stream::AttitudeSmoothed) => "attitude/smoothed/end",
             Topic::End(Stream::Gap) => "gap/end",
             Topic::End(Stream::Splice) => "attitude/splice/end",
             Topic::Watermark(Stream::Gyro) => "gyro/watermark",
             Topic::Watermark(Stream::Star) => "star/watermark",
             Topic::Watermark(Stream::AttitudeEkf) => "attitude/ekf/watermark",
+            Topic::Watermark(Stream::AttitudeSmoothed) => "attitude/smoothed/watermark",
             Topic::Watermark(Stream::Gap) => "gap/watermark",
             Topic::Watermark(Stream::Splice) => "attitude/splice/watermark",
         }

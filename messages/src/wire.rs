@@ -257,6 +257,10 @@ pub mod filter_id {
     pub const EKF6: u8 = 6;
     /// The 15-state EKF.
     pub const EKF15: u8 = 15;
+    /// The windowed RTS smoother over the 6-state EKF (`attitude/smoothed`).
+    pub const RTS6: u8 = 106;
+    /// The windowed RTS smoother over the 15-state EKF (`attitude/smoothed`).
+    pub const RTS15: u8 = 115;
     /// A third-party filter (any other value below 128 is reserved for padstream).
     pub const EXTERNAL: u8 = 128;
 }

@@ -12,6 +12,7 @@ pub mod events;
 pub mod model;
 pub mod smoother;
 pub mod tuning;
+pub mod windowed;
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};

@@ -130,6 +130,27 @@ pub fn smooth_from<const C: usize, const N: usize>(
     events: &[Event],
     tuning: FilterTuning,
 ) -> Result<SmootherRun, EstimateError> {
+    smooth_core::<C, N>(initial, events, tuning, events.len()).map(|(run, _)| run)
+}
+
+/// As [`smooth_from`], also returning the forward filter's state after `events[..split]` (none
+/// before the first valid star frame): where the next window of a
+/// [`super::windowed::WindowedSmoother`] starts.
+pub fn smooth_window<const C: usize, const N: usize>(
+    initial: Option<Ekf<C>>,
+    events: &[Event],
+    tuning: FilterTuning,
+    split: usize,
+) -> Result<(Vec<Estimate>, Option<Ekf<C>>), EstimateError> {
+    smooth_core::<C, N>(initial, events, tuning, split).map(|(run, state)| (run.estimates, state))
+}
+
+fn smooth_core<const C: usize, const N: usize>(
+    initial: Option<Ekf<C>>,
+    events: &[Event],
+    tuning: FilterTuning,
+    split: usize,
+) -> Result<(SmootherRun, Option<Ekf<C>>), EstimateError> {
     assert_eq!(N, 3 + C, "smooth::<C, N> needs N = 3 + C");
     // Forward pass: keep a checkpoint after every update.
     let mut checkpoints: Vec<Checkpoint<C>> = Vec::new();
@@ -141,7 +162,11 @@ pub fn smooth_from<const C: usize, const N: usize>(
         });
     }
     let mut filter = initial;
+    let mut at_split = None;
     for (i, event) in events.iter().enumerate() {
+        if i == split {
+            at_split = filter.clone();
+        }
         match event {
             Event::Star { time, measurement } => {
                 match &mut filter {
@@ -165,6 +190,9 @@ pub fn smooth_from<const C: usize, const N: usize>(
             }
             Event::Record { .. } => {}
         }
+    }
+    if split >= events.len() {
+        at_split = filter.clone();
     }
     if checkpoints.is_empty() {
         return Err(EstimateError::NoValidStar);
@@ -255,11 +283,14 @@ pub fn smooth_from<const C: usize, const N: usize>(
         next = Some(smoothed);
     }
     reversed.reverse();
-    Ok(SmootherRun {
-        estimates: reversed,
-        checkpoints: checkpoints.len(),
-        longest_interval_steps: longest,
-    })
+    Ok((
+        SmootherRun {
+            estimates: reversed,
+            checkpoints: checkpoints.len(),
+            longest_interval_steps: longest,
+        },
+        at_split,
+    ))
 }
 
 #[cfg(test)]

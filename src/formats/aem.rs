@@ -57,6 +57,14 @@ pub fn creation_date() -> String {
 fn describe(source: &Source) -> String {
     match source {
         Source::Ekf => "source = ekf: the extended Kalman filter".to_string(),
+        Source::Starless => "source = starless: extended Kalman filter rows more than the gap \
+                             threshold past the last star update (a starless interval: they \
+                             drift)"
+            .to_string(),
+        Source::Smoothed => {
+            "source = smoothed: the windowed Rauch-Tung-Striebel smoother over the filter"
+                .to_string()
+        }
         Source::Splice(m) => {
             format!("source = splice:{m}: replaced inside a starless interval by the {m} solution")
         }
@@ -144,6 +152,12 @@ impl<W: Write> AemWriter<W> {
         self.written += rows.len() as u64;
         self.segments += 1;
         Ok(())
+    }
+
+    /// Hands the segments written so far to the sink (the open segment's rows wait for its
+    /// end: its header names its stop time).
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.out.flush()
     }
 
     /// Writes the last segment, flushes and returns the sink with `(segments, rows)` written.

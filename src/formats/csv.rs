@@ -266,6 +266,11 @@ impl<W: Write> CsvWriter<W> {
         self.rows
     }
 
+    /// Hands the records written so far to the sink.
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.out.flush()
+    }
+
     /// Flushes and returns the sink.
     pub fn finish(mut self) -> io::Result<W> {
         self.out.flush()?;
@@ -507,6 +512,8 @@ impl CsvRecord for ProductRow {
         }
         let source = match f[20].trim() {
             "ekf" => Source::Ekf,
+            "starless" => Source::Starless,
+            "smoothed" => Source::Smoothed,
             "degraded" => Source::Degraded,
             other => match other.strip_prefix("splice:") {
                 Some(m) => Source::Splice(

@@ -167,6 +167,14 @@ pub fn recorded_topics(splices: bool) -> Vec<(Topic, &'static str)> {
             Topic::End(Stream::AttitudeEkf),
             type_name::<wire::EndOfStream>(),
         ),
+        (
+            Topic::AttitudeSmoothed,
+            type_name::<wire::AttitudeEstimate>(),
+        ),
+        (
+            Topic::End(Stream::AttitudeSmoothed),
+            type_name::<wire::EndOfStream>(),
+        ),
     ];
     if splices {
         t.extend([
@@ -641,11 +649,23 @@ mod tests {
             epochs: 3,
             ..Default::default()
         };
+        let index = |topic: Topic| {
+            recorded_topics(true)
+                .iter()
+                .position(|(t, _)| *t == topic)
+                .unwrap()
+        };
         let msgs = vec![
-            (0, Message::Gyro(g)),
-            (7, Message::Gap(wire::GapEvent::default())),
-            (10, Message::Chunk(Box::new(chunk))),
-            (1, Message::End(wire::EndOfStream::default())),
+            (index(Topic::Gyro), Message::Gyro(g)),
+            (index(Topic::Gap), Message::Gap(wire::GapEvent::default())),
+            (
+                index(Topic::AttitudeSplice),
+                Message::Chunk(Box::new(chunk)),
+            ),
+            (
+                index(Topic::End(Stream::Gyro)),
+                Message::End(wire::EndOfStream::default()),
+            ),
         ];
         for (t, m) in &msgs {
             r.record(*t, m.clone()).unwrap();

@@ -158,8 +158,24 @@ impl<const C: usize> FilterNode<C> {
         &mut self,
         out: &mut Vec<(Estimate, nalgebra::Vector3<f64>)>,
     ) -> Result<(), EstimateError> {
+        let start = out.len();
+        self.poll_measured(out, &mut Vec::new())?;
+        for (e, rate) in &mut out[start..] {
+            *rate = e.calibration.corrected_rate(rate);
+        }
+        Ok(())
+    }
+
+    /// As [`FilterNode::poll`], each estimate with the measured rate of its gyro sample (rad/s,
+    /// uncorrected), and the merged events behind them appended to `events` (what the
+    /// definitive product's smoother runs on).
+    pub fn poll_measured(
+        &mut self,
+        out: &mut Vec<(Estimate, nalgebra::Vector3<f64>)>,
+        events: &mut Vec<Event>,
+    ) -> Result<(), EstimateError> {
         let mut estimates = Vec::new();
-        self.poll(&mut estimates)?;
+        self.poll_events(events, &mut estimates)?;
         for e in estimates {
             while self.rates.front().is_some_and(|(t, _)| *t < e.time.ns()) {
                 self.rates.pop_front();
@@ -168,7 +184,7 @@ impl<const C: usize> FilterNode<C> {
                 .rates
                 .front()
                 .map_or(nalgebra::Vector3::zeros(), |(_, r)| *r);
-            out.push((e, e.calibration.corrected_rate(&measured)));
+            out.push((e, measured));
         }
         Ok(())
     }

@@ -8,6 +8,8 @@
 //! - [`message_conversions`]: the library's records to and from the bus messages of
 //!   `padstream-messages`.
 //! - [`filter_node`]: validation, the star-watermark merge and the EKF of the filter node.
+//! - [`definitive`]: the filter node's windowed smoother, the definitive product's rows.
+//! - [`quicklook`]: the filter's rows as the quicklook writes them, starless ones flagged.
 //! - [`gap_detector`]: starless intervals found from the star stream as it arrives.
 //! - [`splice_engine`]: the batch node's bounded buffers and splices on request.
 //! - [`product_assembly`]: the product node's row release, with splices put in.
@@ -20,6 +22,7 @@
 //! - [`supervision`]: the launcher's reading of the nodes' health reports: which node is
 //!   stalled, since when, why.
 
+pub mod definitive;
 pub mod filter_node;
 pub mod gap_detector;
 pub mod latency;
@@ -27,6 +30,7 @@ pub mod message_conversions;
 pub mod one_process;
 pub mod product_assembly;
 pub mod product_files;
+pub mod quicklook;
 pub mod run_outputs;
 pub mod run_summary;
 pub mod splice_engine;

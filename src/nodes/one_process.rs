@@ -17,7 +17,8 @@ use crate::formats::recording::Recording;
 use crate::formats::sensor_input::gyro_epoch;
 use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry_files};
 use crate::formats::validation::{FilesOwned, InputOptions, InputReport};
-use crate::launch::{Launch, Source};
+use crate::launch::{Launch, ProductConfig, Source};
+use crate::nodes::definitive::DefinitiveSmoother;
 use crate::nodes::filter_node::{Counters, FilterNode};
 use crate::nodes::gap_detector::GapDetector;
 use crate::nodes::message_conversions::splice_to_chunks;
@@ -25,6 +26,8 @@ use crate::nodes::message_conversions::{
     gyro_from_wire, gyro_to_wire, star_from_wire, star_to_wire,
 };
 use crate::nodes::product_assembly::{GapSummary, ProductAssembler, SegmentBuilder};
+use crate::nodes::product_files::ProductFiles;
+use crate::nodes::quicklook::Quicklook;
 use crate::nodes::run_summary::{GapBounds, SourceFacts, SummaryBuilder};
 use crate::nodes::splice_engine::{Served, SpliceEngine};
 use crate::offline::GapSettings;
@@ -250,11 +253,24 @@ pub fn source_epoch(launch: &Launch) -> Result<String, RunError> {
     }
 }
 
+/// What the filter node computes: its estimates, its smoother's (the definitive product's
+/// rows) and its counters.
+#[derive(Debug, Clone)]
+pub struct Filtered {
+    /// The filter's estimates, one per gyro epoch.
+    pub estimates: Vec<Estimate>,
+    /// The windowed smoother's, one per gyro epoch.
+    pub smoothed: Vec<Estimate>,
+    /// The filter node's counters.
+    pub counters: Counters,
+}
+
 fn filter<const C: usize>(
     gyro: &[wire::GyroSample],
     stars: &[wire::StarFrame],
     tuning: FilterTuning,
-) -> Result<(Vec<Estimate>, Counters), EstimateError> {
+    product: &ProductConfig,
+) -> Result<Filtered, EstimateError> {
     let mut node = FilterNode::<C>::new(tuning);
     for m in stars {
         node.on_star(m);
@@ -263,19 +279,27 @@ fn filter<const C: usize>(
     for m in gyro {
         node.on_gyro(m);
     }
-    let mut out = Vec::with_capacity(gyro.len());
-    node.poll(&mut out)?;
+    let mut measured = Vec::with_capacity(gyro.len());
+    let mut events = Vec::new();
+    node.poll_measured(&mut measured, &mut events)?;
     node.report_unused_stars();
-    Ok((out, node.counters))
+    let states = if C == C6 { 6 } else { 15 };
+    let mut smoother = DefinitiveSmoother::new(states, tuning, product.lag, product.step);
+    let mut smoothed = Vec::with_capacity(measured.len());
+    smoother.push(&measured, &events, &mut smoothed)?;
+    smoother.finish(&mut smoothed)?;
+    Ok(Filtered {
+        estimates: measured.into_iter().map(|(e, _)| e).collect(),
+        smoothed: smoothed.into_iter().map(|(e, _)| e).collect(),
+        counters: node.counters,
+    })
 }
 
 /// What the streamed pipeline computes, run in one process in stream order.
 #[derive(Debug, Clone)]
 pub struct Streamed {
-    /// The filter's estimates, one per gyro epoch.
-    pub estimates: Vec<Estimate>,
-    /// The filter node's counters.
-    pub counters: Counters,
+    /// The filter node's output.
+    pub filtered: Filtered,
     /// The gap detector's events.
     pub gap_events: Vec<wire::GapEvent>,
     /// The splices, in the order the batch node served them.
@@ -286,6 +310,7 @@ pub struct Streamed {
 /// (each star frame before the gyro sample that is available after it): the filter, the gap
 /// detector, and the batch node's engine answering each closed or abandoned gap. The streamed
 /// pipeline computes the same, bit for bit.
+#[allow(clippy::too_many_arguments)]
 pub fn stream_offline<const P: usize>(
     gyro: &[wire::GyroSample],
     stars: &[wire::StarFrame],
@@ -293,8 +318,9 @@ pub fn stream_offline<const P: usize>(
     gaps: GapSettings,
     splice: SpliceSettings,
     retention_s: f64,
+    product: &ProductConfig,
 ) -> Result<Streamed, EstimateError> {
-    let (estimates, counters) = filter::<P>(gyro, stars, tuning)?;
+    let filtered = filter::<P>(gyro, stars, tuning, product)?;
     let mut detector = GapDetector::new(gaps);
     let mut engine = SpliceEngine::<P>::new(tuning, splice, retention_s);
     let mut gap_events = Vec::new();
@@ -330,8 +356,7 @@ pub fn stream_offline<const P: usize>(
     gap_events.append(&mut fresh);
     engine.poll(&mut served)?;
     Ok(Streamed {
-        estimates,
-        counters,
+        filtered,
         gap_events,
         served,
     })
@@ -346,13 +371,13 @@ pub fn gap_of(e: &wire::GapEvent) -> DetectedGap {
     }
 }
 
-/// The EKF rows of a run that does not splice.
-pub fn ekf_rows(estimates: &[Estimate]) -> Vec<ProductRow> {
-    estimates
+/// The definitive rows of a run that does not splice: the smoother's.
+pub fn smoothed_rows(smoothed: &[Estimate]) -> Vec<ProductRow> {
+    smoothed
         .iter()
         .map(|e| ProductRow {
             estimate: *e,
-            source: RowSource::Ekf,
+            source: RowSource::Smoothed,
         })
         .collect()
 }
@@ -371,6 +396,7 @@ pub fn write_summary(
     tuning: &Tuning,
     data: &SimData,
     ekf: &[Estimate],
+    quicklook: &[ProductRow],
     rows: &[ProductRow],
     gaps: &[GapSummary],
     counts: &RunCounts,
@@ -390,12 +416,17 @@ pub fn write_summary(
         let e = ekf.get(k).filter(|e| e.time == row.estimate.time);
         builder.on_row(row, e.unwrap_or(&row.estimate), &bounds);
     }
+    let mut quick = builder.sibling();
+    for row in quicklook {
+        quick.on_row(row, &row.estimate, &[]);
+    }
     let summary = builder.finish(
         launch,
         tuning,
         gaps,
         counts.nodes.clone(),
         counts.supervision.clone(),
+        &quick,
     );
     crate::nodes::run_outputs::commit(out, &summary).map_err(|e| match e {
         crate::nodes::run_outputs::OutputError::Io { path, source } => {
@@ -422,13 +453,13 @@ pub fn run_filter(
     launch: &Launch,
     data: &SimData,
     tuning: FilterTuning,
-) -> Result<(Vec<Estimate>, Counters), RunError> {
+) -> Result<Filtered, RunError> {
     let gyro: Vec<wire::GyroSample> = data.gyro.iter().map(gyro_to_wire).collect();
     let stars: Vec<wire::StarFrame> = data.stars.iter().map(star_to_wire).collect();
     Ok(if launch.states == 6 {
-        filter::<C6>(&gyro, &stars, tuning)?
+        filter::<C6>(&gyro, &stars, tuning, &launch.product)?
     } else {
-        filter::<C15>(&gyro, &stars, tuning)?
+        filter::<C15>(&gyro, &stars, tuning, &launch.product)?
     })
 }
 
@@ -440,7 +471,9 @@ pub struct RunProducts {
     pub estimates: Vec<Estimate>,
     /// The filter node's counters.
     pub counters: Counters,
-    /// The product.
+    /// The quicklook: the filter's rows, starless ones flagged.
+    pub quicklook: Vec<ProductRow>,
+    /// The definitive product: the smoother's rows, gaps spliced.
     pub rows: Vec<ProductRow>,
     /// The gaps (empty for a run that does not splice).
     pub gaps: Vec<GapSummary>,
@@ -453,7 +486,7 @@ pub fn spliced_rows(
     data: &SimData,
     tuning: FilterTuning,
 ) -> Result<RunProducts, RunError> {
-    product_rows(data, launch.states, &launch.splice, tuning)
+    product_rows(data, launch.states, &launch.splice, tuning, &launch.product)
 }
 
 /// What the splicing pipeline (filter of `states` states, gap detector, batch node, product)
@@ -464,15 +497,18 @@ pub fn product_rows(
     states: u8,
     c: &crate::launch::SpliceConfig,
     tuning: FilterTuning,
+    product: &ProductConfig,
 ) -> Result<RunProducts, RunError> {
     let gyro: Vec<wire::GyroSample> = data.gyro.iter().map(gyro_to_wire).collect();
     let stars: Vec<wire::StarFrame> = data.stars.iter().map(star_to_wire).collect();
+    let (g, sp, r) = (c.gaps, c.splice, c.retention_s);
     let run = if states == 6 {
-        stream_offline::<C6>(&gyro, &stars, tuning, c.gaps, c.splice, c.retention_s)?
+        stream_offline::<C6>(&gyro, &stars, tuning, g, sp, r, product)?
     } else {
-        stream_offline::<C15>(&gyro, &stars, tuning, c.gaps, c.splice, c.retention_s)?
+        stream_offline::<C15>(&gyro, &stars, tuning, g, sp, r, product)?
     };
-    let mut assembler = ProductAssembler::new(c.splice.post_margin_s + c.timeout_s);
+    let mut assembler =
+        ProductAssembler::new(c.splice.post_margin_s + c.timeout_s, RowSource::Smoothed);
     for e in &run.gap_events {
         assembler.on_gap_event(e);
     }
@@ -484,18 +520,25 @@ pub fn product_rows(
             }
         }
     }
-    for e in &run.estimates {
+    for e in &run.filtered.smoothed {
         assembler.on_estimate(*e);
     }
     assembler.finish();
-    let mut rows = Vec::with_capacity(run.estimates.len());
+    let mut rows = Vec::with_capacity(run.filtered.smoothed.len());
     assembler.drain(&mut rows);
     Ok(RunProducts {
-        estimates: run.estimates,
-        counters: run.counters,
+        quicklook: quicklook_rows(&run.filtered.estimates, c),
+        estimates: run.filtered.estimates,
+        counters: run.filtered.counters,
         rows,
         gaps: assembler.summaries(),
     })
+}
+
+/// The quicklook rows of the filter's estimates.
+pub fn quicklook_rows(estimates: &[Estimate], c: &crate::launch::SpliceConfig) -> Vec<ProductRow> {
+    let mut q = Quicklook::new(c.gaps.threshold_ns);
+    estimates.iter().map(|e| q.row(e)).collect()
 }
 
 /// Runs `launch` in one process, writing the product and the summary to `out` (default: the
@@ -507,21 +550,26 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
     let RunProducts {
         estimates,
         counters,
+        quicklook,
         rows,
         gaps,
     } = if launch.splices() {
         spliced_rows(launch, &data, tuning.values)?
     } else {
-        let (estimates, counters) = run_filter(launch, &data, tuning.values)?;
+        let f = run_filter(launch, &data, tuning.values)?;
         RunProducts {
-            rows: ekf_rows(&estimates),
-            estimates,
-            counters,
+            quicklook: quicklook_rows(&f.estimates, &launch.splice),
+            rows: smoothed_rows(&f.smoothed),
+            estimates: f.estimates,
+            counters: f.counters,
             gaps: Vec::new(),
         }
     };
     let product = out.join(crate::nodes::run_outputs::PRODUCT_FILE);
-    let mut files = crate::nodes::product_files::ProductFiles::create(&out, launch, &epoch)?;
+    let mut files = ProductFiles::create_quicklook(&out, launch, &epoch)?;
+    files.push(&quicklook)?;
+    files.finish()?;
+    let mut files = ProductFiles::create(&out, launch, &epoch)?;
     files.push(&rows)?;
     let written = files.finish()?;
     let nodes = json!({
@@ -538,7 +586,7 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
         supervision: serde_json::Value::Null,
     };
     let summary_path = write_summary(
-        &out, launch, &tuning, &data, &estimates, &rows, &gaps, &counts,
+        &out, launch, &tuning, &data, &estimates, &quicklook, &rows, &gaps, &counts,
     )?;
     Ok(RunOutput {
         product,

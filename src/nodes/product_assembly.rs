@@ -190,6 +190,7 @@ pub type GapBounds = (u64, MissionTime, Option<MissionTime>);
 /// outcomes in any interleaving; it emits the rows that are final.
 #[derive(Debug, Clone)]
 pub struct ProductAssembler {
+    base: Source,
     held: VecDeque<Estimate>,
     release: Option<MissionTime>,
     release_all: bool,
@@ -204,8 +205,12 @@ pub struct ProductAssembler {
 impl ProductAssembler {
     /// An assembler that gives up on a splice once the rows reach the gap's end plus
     /// `patience_s` (the post margin plus the timeout).
-    pub fn new(patience_s: f64) -> Self {
+    ///
+    /// Rows outside the gaps keep the source `base`: [`Source::Smoothed`] for the definitive
+    /// product's smoother rows, [`Source::Ekf`] for filter rows.
+    pub fn new(patience_s: f64, base: Source) -> Self {
         ProductAssembler {
+            base,
             held: VecDeque::new(),
             release: None,
             release_all: false,
@@ -216,10 +221,18 @@ impl ProductAssembler {
         }
     }
 
-    /// The next EKF estimate (time order).
+    /// The next estimate to place (time order): the filter's, or the smoother's of the
+    /// definitive product.
     pub fn on_estimate(&mut self, e: Estimate) {
-        self.latest = Some(e.time);
+        self.on_filter_time(e.time);
         self.held.push_back(e);
+    }
+
+    /// The filter's latest epoch, where the rows placed lag behind it (the definitive
+    /// product's): a splice's timeout and its arrival are measured in the filter's mission
+    /// time, as the gap detector and the batch node see it.
+    pub fn on_filter_time(&mut self, t: MissionTime) {
+        self.latest = Some(self.latest.map_or(t, |l| l.max(t)));
     }
 
     /// Rows held back.
@@ -351,7 +364,7 @@ impl ProductAssembler {
             }
             let mut row = ProductRow {
                 estimate: e,
-                source: Source::Ekf,
+                source: self.base,
             };
             let mut owner = None;
             for (k, g) in self.gaps.iter().enumerate() {
@@ -488,9 +501,11 @@ mod tests {
             GapSettings::default(),
             settings,
             17_400.0,
+            &crate::launch::ProductConfig::default(),
         )
         .unwrap();
         let mut expected: Vec<ProductRow> = run
+            .filtered
             .estimates
             .iter()
             .map(|e| ProductRow {
@@ -508,7 +523,7 @@ mod tests {
             .unwrap();
         let start = MissionTime(closed.start_ns);
 
-        let mut a = ProductAssembler::new(settings.post_margin_s + 1800.0);
+        let mut a = ProductAssembler::new(settings.post_margin_s + 1800.0, Source::Ekf);
         let mut out = Vec::new();
         let mut events = run.gap_events.iter().peekable();
         let mut outcome = None;
@@ -518,7 +533,7 @@ mod tests {
             .filter(|f| f.status().is_valid())
             .map(|f| f.time.ns())
             .collect();
-        for e in &run.estimates {
+        for e in &run.filtered.estimates {
             a.on_estimate(*e);
             // The detector's watermark (its last valid frame) trails the rows by 2 s; its
             // events come when due.

@@ -11,7 +11,9 @@ use crate::formats::aem::{AemHeader, AemWriter, creation_date};
 use crate::formats::csv::{CsvWriter, FileMeta};
 use crate::formats::telemetry_dir::WriteError;
 use crate::launch::Launch;
-use crate::nodes::run_outputs::{AEM_FILE, PRODUCT_FILE, partial};
+use crate::nodes::run_outputs::{
+    AEM_FILE, PRODUCT_FILE, QUICKLOOK_AEM_FILE, QUICKLOOK_FILE, partial,
+};
 use crate::offline::ProductRow;
 use crate::time::calendar::{TimeSystem, parse_iso};
 
@@ -44,10 +46,37 @@ impl ProductFiles {
     /// Creates `product.csv.partial` and `product.aem.partial` in `out` (created if missing);
     /// `epoch` is the source's TAI epoch label.
     pub fn create(out: &Path, launch: &Launch, epoch: &str) -> Result<ProductFiles, WriteError> {
+        Self::create_as(out, launch, epoch, false)
+    }
+
+    /// Creates `quicklook.csv.partial` and `quicklook.aem.partial` in `out`: the filter's rows.
+    pub fn create_quicklook(
+        out: &Path,
+        launch: &Launch,
+        epoch: &str,
+    ) -> Result<ProductFiles, WriteError> {
+        Self::create_as(out, launch, epoch, true)
+    }
+
+    fn create_as(
+        out: &Path,
+        launch: &Launch,
+        epoch: &str,
+        quicklook: bool,
+    ) -> Result<ProductFiles, WriteError> {
         std::fs::create_dir_all(out).map_err(io_at(out))?;
-        let csv_path = partial(out, PRODUCT_FILE);
-        let aem_path = partial(out, AEM_FILE);
-        let meta = product_meta(launch, epoch);
+        let (csv_name, aem_name) = if quicklook {
+            (QUICKLOOK_FILE, QUICKLOOK_AEM_FILE)
+        } else {
+            (PRODUCT_FILE, AEM_FILE)
+        };
+        let csv_path = partial(out, csv_name);
+        let aem_path = partial(out, aem_name);
+        let meta = if quicklook {
+            quicklook_meta(launch, epoch)
+        } else {
+            product_meta(launch, epoch)
+        };
         let csv =
             CsvWriter::new::<ProductRow>(create(&csv_path)?, &meta).map_err(io_at(&csv_path))?;
         let epoch_tai = parse_iso(epoch, TimeSystem::Tai).map_err(|e| WriteError::Io {
@@ -83,6 +112,13 @@ impl ProductFiles {
         Ok(())
     }
 
+    /// Hands what is written so far to the operating system, so that a reader of the growing
+    /// files sees it (the last line may still be cut).
+    pub fn flush(&mut self) -> Result<(), WriteError> {
+        self.csv.flush().map_err(io_at(&self.csv_path))?;
+        self.aem.flush().map_err(io_at(&self.aem_path))
+    }
+
     /// Closes both files (still `*.partial`: the run commits them); returns the rows written.
     pub fn finish(self) -> Result<usize, WriteError> {
         let rows = self.csv.rows() as usize;
@@ -92,7 +128,8 @@ impl ProductFiles {
     }
 }
 
-/// The header of a run's product file: the same for the offline and the streamed run.
+/// The header of a run's (definitive) product file: the same for the offline and the
+/// streamed run.
 pub fn product_meta(launch: &Launch, epoch: &str) -> FileMeta {
     let splice = if launch.splices() {
         format!(", gaps spliced by {}", launch.splice.splice.method)
@@ -103,8 +140,24 @@ pub fn product_meta(launch: &Launch, epoch: &str) -> FileMeta {
         epoch: epoch.to_string(),
         time_system: "TAI".into(),
         source: format!(
-            "padstream run, launch `{}`, ekf{}{splice}",
-            launch.name, launch.states
+            "padstream run, launch `{}`, ekf{} smoothed by windowed rts{} (lag {} s, step {} s){splice}",
+            launch.name, launch.states, launch.states, launch.product.lag, launch.product.step
+        ),
+        extra: Vec::new(),
+    }
+}
+
+/// The header of a run's quicklook file.
+pub fn quicklook_meta(launch: &Launch, epoch: &str) -> FileMeta {
+    FileMeta {
+        epoch: epoch.to_string(),
+        time_system: "TAI".into(),
+        source: format!(
+            "padstream run, launch `{}`, ekf{} quicklook (rows as filtered; starless past {} s \
+             without a star update)",
+            launch.name,
+            launch.states,
+            launch.splice.gaps.threshold_ns as f64 * 1e-9
         ),
         extra: Vec::new(),
     }

@@ -19,6 +19,10 @@ use std::path::{Path, PathBuf};
 pub const PRODUCT_FILE: &str = "product.csv";
 /// The AEM product of a run, in its output directory.
 pub const AEM_FILE: &str = "product.aem";
+/// The quicklook CSV of a run (the filter's rows as they came), in its output directory.
+pub const QUICKLOOK_FILE: &str = "quicklook.csv";
+/// The quicklook AEM of a run.
+pub const QUICKLOOK_AEM_FILE: &str = "quicklook.aem";
 /// The product node's gap summaries, beside the product.
 pub const GAPS_FILE: &str = "gaps.json";
 /// The run summary, in its output directory: written last, the commit record.
@@ -29,7 +33,13 @@ pub const PARTIAL_SUFFIX: &str = ".partial";
 
 /// The files a completed run renames into place, in the order it renames them (the CSV, which
 /// the summary counts, last before the summary).
-pub const COMMITTED_FILES: [&str; 3] = [AEM_FILE, GAPS_FILE, PRODUCT_FILE];
+pub const COMMITTED_FILES: [&str; 5] = [
+    QUICKLOOK_AEM_FILE,
+    QUICKLOOK_FILE,
+    AEM_FILE,
+    GAPS_FILE,
+    PRODUCT_FILE,
+];
 
 /// Why the output directory could not be changed.
 #[derive(Debug, thiserror::Error)]

@@ -68,11 +68,11 @@ struct GapMetrics {
 /// The summary being accumulated.
 #[derive(Debug, Clone)]
 pub struct SummaryBuilder {
-    facts: SourceFacts,
+    facts: std::sync::Arc<SourceFacts>,
     /// Index of the first truth epoch not before the last row.
     cursor: usize,
     rows: usize,
-    by_source: [usize; 3],
+    by_source: [usize; 5],
     whole: Accumulator,
     starless: Accumulator,
     gaps: Vec<GapMetrics>,
@@ -82,10 +82,10 @@ impl SummaryBuilder {
     /// A summary of a run of `facts`' source.
     pub fn new(facts: SourceFacts) -> SummaryBuilder {
         SummaryBuilder {
-            facts,
+            facts: std::sync::Arc::new(facts),
             cursor: 0,
             rows: 0,
-            by_source: [0; 3],
+            by_source: [0; 5],
             whole: Accumulator::default(),
             starless: Accumulator::default(),
             gaps: Vec::new(),
@@ -98,8 +98,10 @@ impl SummaryBuilder {
         self.rows += 1;
         self.by_source[match row.source {
             RowSource::Ekf => 0,
-            RowSource::Splice(_) => 1,
-            RowSource::Degraded => 2,
+            RowSource::Starless => 1,
+            RowSource::Smoothed => 2,
+            RowSource::Splice(_) => 3,
+            RowSource::Degraded => 4,
         }] += 1;
         let t = row.estimate.time;
         let truth = &self.facts.truth;
@@ -135,6 +137,20 @@ impl SummaryBuilder {
         }
     }
 
+    /// A builder for another set of rows of the same run (the quicklook beside the product),
+    /// sharing this one's source facts (the truth is the big part).
+    pub fn sibling(&self) -> SummaryBuilder {
+        SummaryBuilder {
+            facts: self.facts.clone(),
+            cursor: 0,
+            rows: 0,
+            by_source: [0; 5],
+            whole: Accumulator::default(),
+            starless: Accumulator::default(),
+            gaps: Vec::new(),
+        }
+    }
+
     /// Rows seen.
     pub fn rows(&self) -> usize {
         self.rows
@@ -142,6 +158,11 @@ impl SummaryBuilder {
 
     /// The summary (`"complete": true`) of `launch`, with `gaps` as the product assembled them
     /// and the nodes' counters and the supervision record as given.
+    ///
+    /// `quicklook` is the builder the quicklook's rows went through (the filter's rows, each
+    /// with itself as the filter's estimate): its rows and metrics are the summary's
+    /// `quicklook`.
+    #[allow(clippy::too_many_arguments)]
     pub fn finish(
         &self,
         launch: &Launch,
@@ -149,6 +170,7 @@ impl SummaryBuilder {
         gaps: &[GapSummary],
         nodes: serde_json::Value,
         supervision: serde_json::Value,
+        quicklook: &SummaryBuilder,
     ) -> serde_json::Value {
         let with_truth = !self.facts.truth.is_empty();
         let gap_list: Vec<serde_json::Value> = gaps
@@ -178,19 +200,30 @@ impl SummaryBuilder {
             "quest": f.quest,
             "gyro_switches": f.gyro_switches,
             "product_rows": self.rows,
-            "rows_by_source": {
-                "ekf": self.by_source[0],
-                "splice": self.by_source[1],
-                "degraded": self.by_source[2],
+            "rows_by_source": self.rows_by_source(),
+            "product_lag_s": launch.product.lag,
+            "quicklook": {
+                "rows": quicklook.rows,
+                "rows_by_source": quicklook.rows_by_source(),
+                "metrics": quicklook.metrics(),
             },
             "gaps": gap_list,
             "inputs": f.inputs,
             "nodes": nodes,
             "supervision": supervision,
-            "metrics": {
-                "whole": metrics_json(&self.whole.finish()),
-                "starless": metrics_json(&self.starless.finish()),
-            },
+            "metrics": self.metrics(),
+        })
+    }
+
+    fn rows_by_source(&self) -> serde_json::Value {
+        let b = &self.by_source;
+        json!({"ekf": b[0], "starless": b[1], "smoothed": b[2], "splice": b[3], "degraded": b[4]})
+    }
+
+    fn metrics(&self) -> serde_json::Value {
+        json!({
+            "whole": metrics_json(&self.whole.finish()),
+            "starless": metrics_json(&self.starless.finish()),
         })
     }
 }

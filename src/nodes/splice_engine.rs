@@ -376,9 +376,11 @@ mod tests {
             GapSettings::default(),
             SpliceSettings::default(),
             retention_s,
+            &crate::launch::ProductConfig::default(),
         )
         .unwrap();
         let mut rows: Vec<ProductRow> = run
+            .filtered
             .estimates
             .iter()
             .map(|e| ProductRow {

@@ -55,28 +55,38 @@ fn malformed_messages_are_rejected_counted_and_the_rest_is_processed() {
     let n = expected.len();
     // The consumer side runs in its own thread (its ports belong to it) so that the node's
     // publisher never blocks on this test.
-    let sink = std::thread::spawn(move || -> Result<Vec<wire::AttitudeEstimate>, String> {
+    type Rows = Vec<wire::AttitudeEstimate>;
+    let sink = std::thread::spawn(move || -> Result<(Rows, Rows), String> {
         let bus = Bus::join(&sink_prefix, "sink").map_err(|e| e.to_string())?;
-        let rx = bus
-            .receiver::<wire::AttitudeEstimate>(Topic::AttitudeEkf, qos::ATTITUDE_BUFFER)
-            .map_err(|e| e.to_string())?;
-        let end = bus
-            .receiver::<wire::EndOfStream>(Topic::End(Stream::AttitudeEkf), qos::EVENT_BUFFER)
-            .map_err(|e| e.to_string())?;
-        rx.wait_for_publishers(1, PEER_TIMEOUT)
-            .map_err(|e| e.to_string())?;
-        end.wait_for_publishers(1, PEER_TIMEOUT)
-            .map_err(|e| e.to_string())?;
-        let mut got = Vec::new();
-        let mut ended = false;
+        let e = |e: padstream_bus::BusError| e.to_string();
+        let mut streams = Vec::new();
+        for (topic, stream) in [
+            (Topic::AttitudeEkf, Stream::AttitudeEkf),
+            (Topic::AttitudeSmoothed, Stream::AttitudeSmoothed),
+        ] {
+            let rx = bus
+                .receiver::<wire::AttitudeEstimate>(topic, qos::ATTITUDE_BUFFER)
+                .map_err(e)?;
+            let end = bus
+                .receiver::<wire::EndOfStream>(Topic::End(stream), qos::EVENT_BUFFER)
+                .map_err(e)?;
+            rx.wait_for_publishers(1, PEER_TIMEOUT).map_err(e)?;
+            end.wait_for_publishers(1, PEER_TIMEOUT).map_err(e)?;
+            streams.push((rx, end, Vec::new(), false));
+        }
         loop {
-            while let Some(m) = rx.try_receive().map_err(|e| e.to_string())? {
-                got.push(m);
+            for (rx, end, got, ended) in &mut streams {
+                // The end marker first: what was sent before it is queued already.
+                let ending = end.try_receive().map_err(e)?.is_some();
+                while let Some(m) = rx.try_receive().map_err(e)? {
+                    got.push(m);
+                }
+                *ended |= ending || got.len() > n;
             }
-            if ended || got.len() > n {
-                return Ok(got);
+            if streams.iter().all(|s| s.3) {
+                let mut it = streams.into_iter().map(|s| s.2);
+                return Ok((it.next().unwrap_or_default(), it.next().unwrap_or_default()));
             }
-            ended = end.try_receive().map_err(|e| e.to_string())?.is_some();
             std::thread::sleep(Duration::from_micros(100));
         }
     });
@@ -149,7 +159,7 @@ fn malformed_messages_are_rejected_counted_and_the_rest_is_processed() {
     star_end.send(eos(stars_sent.len())).unwrap();
     gyro_end.send(eos(gyro_sent.len())).unwrap();
 
-    let got = sink.join().unwrap().unwrap();
+    let (got, smoothed) = sink.join().unwrap().unwrap();
     let out = node.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -188,6 +198,14 @@ fn malformed_messages_are_rejected_counted_and_the_rest_is_processed() {
             got[k], expected[k]
         );
     }
+    // The smoother's rows: one per epoch of the filter's, published after them.
+    let epochs = |v: &[wire::AttitudeEstimate]| v.iter().map(|m| m.time_ns).collect::<Vec<_>>();
+    assert_eq!(epochs(&smoothed), epochs(&expected));
+    assert!(
+        smoothed
+            .iter()
+            .all(|m| m.filter_id == wire::filter_id::RTS15)
+    );
     drop((gyro_tx, star_tx, gyro_end, star_end, star_mark, bus));
     padstream_messages::topics::remove_run_resources(&prefix);
     assert_eq!(run_shm_objects(&prefix), 0);

@@ -6,16 +6,17 @@
 use std::time::{Duration, Instant, SystemTime};
 
 use clap::Parser;
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 
 use anyhow::Context;
 use padstream::nodes::message_conversions::estimate_from_wire;
 use padstream::nodes::one_process::{launch_tuning, load_source_reported, source_epoch};
 use padstream::nodes::product_assembly::{ProductAssembler, SegmentBuilder};
 use padstream::nodes::product_files::ProductFiles;
+use padstream::nodes::quicklook::Quicklook;
 use padstream::nodes::run_outputs::GAPS_FILE;
 use padstream::nodes::run_summary::{SourceFacts, SummaryBuilder};
-use padstream::offline::ProductRow;
+use padstream::offline::{ProductRow, Source as RowSource};
 use padstream::time::MissionTime;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::{NodeCounters, Receiver, WaitSet};
@@ -57,6 +58,10 @@ fn main() -> anyhow::Result<()> {
     let rx = bus.receiver::<wire::AttitudeEstimate>(Topic::AttitudeEkf, qos::ATTITUDE_BUFFER)?;
     let end =
         bus.receiver::<wire::EndOfStream>(Topic::End(Stream::AttitudeEkf), qos::EVENT_BUFFER)?;
+    let smoothed_rx =
+        bus.receiver::<wire::AttitudeEstimate>(Topic::AttitudeSmoothed, qos::ATTITUDE_BUFFER)?;
+    let smoothed_end =
+        bus.receiver::<wire::EndOfStream>(Topic::End(Stream::AttitudeSmoothed), qos::EVENT_BUFFER)?;
     let sp = if launch.splices() {
         Some(SplicePorts {
             gap: bus.receiver(Topic::Gap, qos::EVENT_BUFFER)?,
@@ -77,10 +82,18 @@ fn main() -> anyhow::Result<()> {
     }
     rx.wait_for_publishers(1, timeout)?;
     end.wait_for_publishers(1, timeout)?;
+    smoothed_rx.wait_for_publishers(1, timeout)?;
+    smoothed_end.wait_for_publishers(1, timeout)?;
     let mut summary = SummaryBuilder::new(facts);
-    let mut ekf_rows: Vec<padstream::estimators::Estimate> = Vec::new();
+    let mut quick_summary = summary.sibling();
+    let mut quicklook = Quicklook::new(launch.splice.gaps.threshold_ns);
+    // The filter's estimates not yet matched with a definitive row of the same epoch: the
+    // summary compares the two inside gaps (at most lag + step of mission time).
+    let mut ekf_held: VecDeque<padstream::estimators::Estimate> = VecDeque::new();
+    let mut base_rows: Vec<padstream::estimators::Estimate> = Vec::new();
     let c = launch.splice;
-    let mut assembler = ProductAssembler::new(c.splice.post_margin_s + c.timeout_s);
+    let mut assembler =
+        ProductAssembler::new(c.splice.post_margin_s + c.timeout_s, RowSource::Smoothed);
     if sp.is_none() {
         assembler.on_release_all();
     }
@@ -90,8 +103,12 @@ fn main() -> anyhow::Result<()> {
     let epoch = source_epoch(&launch)?;
     // Rows are written as they are released: CSV and AEM from the stream.
     let mut files = ProductFiles::create(&out, &launch, &epoch)?;
+    let mut quick_files = ProductFiles::create_quicklook(&out, &launch, &epoch)?;
     let mut rows: Vec<ProductRow> = Vec::new();
+    let mut quick_rows: Vec<ProductRow> = Vec::new();
     let mut last = None;
+    let mut last_smoothed = None;
+    let mut smoothed_done = false;
     let (mut ekf_done, mut gaps_done, mut chunks_done) = (false, sp.is_none(), sp.is_none());
     let mut receipts = Vec::new();
     let mut progress = Progress::default();
@@ -103,7 +120,12 @@ fn main() -> anyhow::Result<()> {
     let mut until: HashMap<u64, i64> = HashMap::new();
     let mut latency: HashMap<u64, f64> = HashMap::new();
     let ws = WaitSet::new()?;
-    let mut attached = vec![rx.attach(&ws)?, end.attach(&ws)?];
+    let mut attached = vec![
+        rx.attach(&ws)?,
+        end.attach(&ws)?,
+        smoothed_rx.attach(&ws)?,
+        smoothed_end.attach(&ws)?,
+    ];
     if let Some(sp) = &sp {
         attached.extend([
             sp.gap.attach(&ws)?,
@@ -117,14 +139,18 @@ fn main() -> anyhow::Result<()> {
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
             // Stopped from outside (the launcher's grace period): what was released is
             // written out whole, and stays `*.partial`.
+            quick_files.finish()?;
             let rows = files.finish()?;
             anyhow::bail!("stopped by a signal: {rows} rows flushed, the product is partial");
         }
         let mut busy = false;
         rx.clear_wakeups();
         end.clear_wakeups();
+        smoothed_rx.clear_wakeups();
+        smoothed_end.clear_wakeups();
         // End markers first: what was sent before them is queued, and is read below.
         let ekf_ending = !ekf_done && end.try_receive()?.is_some();
+        let smoothed_ending = !smoothed_done && smoothed_end.try_receive()?.is_some();
         if let Some(sp) = &sp {
             sp.gap.clear_wakeups();
             sp.chunks.clear_wakeups();
@@ -180,6 +206,7 @@ fn main() -> anyhow::Result<()> {
             }
             chunks_done |= chunks_ending;
         }
+        quick_rows.clear();
         while let Some(m) = rx.try_receive()? {
             busy = true;
             counters.received += 1;
@@ -189,7 +216,9 @@ fn main() -> anyhow::Result<()> {
             match m.validate(last).ok().and_then(|()| estimate_from_wire(&m)) {
                 Some(e) => {
                     last = Some(m.time_ns);
-                    assembler.on_estimate(e);
+                    quick_rows.push(quicklook.row(&e));
+                    assembler.on_filter_time(e.time);
+                    ekf_held.push_back(e);
                 }
                 None => {
                     counters.rejected += 1;
@@ -197,13 +226,40 @@ fn main() -> anyhow::Result<()> {
                 }
             }
         }
+        for row in &quick_rows {
+            quick_summary.on_row(row, &row.estimate, &[]);
+        }
+        quick_files.push(&quick_rows)?;
+        if !quick_rows.is_empty() {
+            // A near-real-time consumer reads the growing file: it gets each batch at once.
+            quick_files.flush()?;
+        }
+        while let Some(m) = smoothed_rx.try_receive()? {
+            busy = true;
+            counters.received += 1;
+            match m
+                .validate(last_smoothed)
+                .ok()
+                .and_then(|()| estimate_from_wire(&m))
+            {
+                Some(e) => {
+                    last_smoothed = Some(m.time_ns);
+                    assembler.on_estimate(e);
+                }
+                None => {
+                    counters.rejected += 1;
+                    tracing::warn!(seq = m.seq, "rejected smoothed estimate");
+                }
+            }
+        }
         ekf_done |= ekf_ending;
+        smoothed_done |= smoothed_ending;
         let health = bus.health();
         if let Some(t) = last {
             health.progress(t);
         }
         health.counters(&counters);
-        if ekf_done && gaps_done && chunks_done {
+        if ekf_done && smoothed_done && gaps_done && chunks_done {
             health.ended();
         }
         if let Some(t) = last {
@@ -213,22 +269,29 @@ fn main() -> anyhow::Result<()> {
                 }
             }
         }
-        let finished = ekf_done && gaps_done && chunks_done;
+        let finished = ekf_done && smoothed_done && gaps_done && chunks_done;
         if finished {
             assembler.finish();
         }
         rows.clear();
-        ekf_rows.clear();
-        assembler.drain_with_ekf(&mut rows, &mut |e| ekf_rows.push(*e));
+        base_rows.clear();
+        assembler.drain_with_ekf(&mut rows, &mut |e| base_rows.push(*e));
         if !rows.is_empty() {
             let bounds = assembler.gap_bounds();
-            for (row, e) in rows.iter().zip(&ekf_rows) {
-                summary.on_row(row, e, &bounds);
+            for (row, base) in rows.iter().zip(&base_rows) {
+                let t = row.estimate.time;
+                while ekf_held.front().is_some_and(|e| e.time < t) {
+                    ekf_held.pop_front();
+                }
+                let ekf = ekf_held.front().filter(|e| e.time == t).unwrap_or(base);
+                summary.on_row(row, ekf, &bounds);
             }
         }
         files.push(&rows)?;
-        if let Some(t) = rows.last().map(|r| r.estimate.time.ns()) {
+        if let Some(t) = last {
             progress.report(t);
+        }
+        if let Some(t) = rows.last().map(|r| r.estimate.time.ns()) {
             for (gap, u) in &until {
                 if !latency.contains_key(gap)
                     && (t.saturating_add(1) >= *u || finished)
@@ -247,6 +310,7 @@ fn main() -> anyhow::Result<()> {
         }
     }
     drop(attached);
+    quick_files.finish()?;
     counters.published = files.finish()? as u64;
     let mut gaps = Vec::new();
     if sp.is_some() {
@@ -270,6 +334,7 @@ fn main() -> anyhow::Result<()> {
         &gaps,
         serde_json::Value::Null,
         serde_json::Value::Null,
+        &quick_summary,
     );
     println!("{}", serde_json::json!({ "summary": summary }));
     println!("{}", counters.json_line("product"));

@@ -101,6 +101,7 @@ fn main() -> anyhow::Result<()> {
         tap(&bus, t, Topic::End(Stream::Gyro), e, end)?,
         tap(&bus, t, Topic::End(Stream::Star), e, end)?,
         tap(&bus, t, Topic::End(Stream::AttitudeEkf), e, end)?,
+        tap(&bus, t, Topic::End(Stream::AttitudeSmoothed), e, end)?,
     ];
     let mut data = vec![
         tap(&bus, t, Topic::Gyro, qos::GYRO_BUFFER, Message::Gyro)?,
@@ -110,6 +111,13 @@ fn main() -> anyhow::Result<()> {
             &bus,
             t,
             Topic::AttitudeEkf,
+            qos::ATTITUDE_BUFFER,
+            Message::Estimate,
+        )?,
+        tap(
+            &bus,
+            t,
+            Topic::AttitudeSmoothed,
             qos::ATTITUDE_BUFFER,
             Message::Estimate,
         )?,

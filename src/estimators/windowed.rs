@@ -1,0 +1,237 @@
+//! The windowed RTS smoother of the definitive product: the fixed-interval smoother of
+//! [`super::smoother`] run over a sliding window of the stream, so that memory stays bounded and
+//! rows leave a fixed lag of mission time after their data.
+//!
+//! **The window rule.** Rows are released in blocks of `step` s of mission time, the first
+//! block starting at the first gyro epoch. Block `[S, S + step)` is released when the first
+//! epoch at or after `S + step + lag` arrives: the smoother then runs forward from the filter
+//! state at `S` (kept from the previous block's forward pass) over every event up to that
+//! epoch, and backward from there. Each released row is thus smoothed with at least `lag` and
+//! less than `lag + step` s of data after it; the last blocks, at the end of the stream, with
+//! all there is. A row's smoothed value is the RTS estimate conditioned on the data up to its
+//! block's window end, which converges on the whole-span smoother's as the lag grows (the
+//! cost is measured in docs/accuracy.md, "The definitive product").
+//!
+//! The forward pass of each window restarts from an exact copy of the previous pass's state,
+//! so the windows together are one forward EKF run; the trigger and the cut depend only on the
+//! events' mission times, never on how they were batched, so a streamed run and an offline
+//! run give the same rows bit for bit.
+//!
+//! **Cost.** Each block re-runs forward and backward over `step + lag` s to release `step` s:
+//! `(step + lag) / step` times the work of one whole-span smoother (2× at the defaults, lag =
+//! step = 1500 s). Memory: the window's events (≤ 80 B each, ~21 per second) and, during a
+//! block, the smoother's checkpoints and its longest checkpoint interval ([`super::smoother`]):
+//! ≈ 12 MB for a 3000 s window of the 15-state filter, plus 2.1 kB per gyro step of the longest
+//! starless stretch inside the window.
+
+use super::ekf::Ekf;
+use super::events::Event;
+use super::smoother::smooth_window;
+use super::{Estimate, EstimateError, FilterTuning};
+use crate::time::MissionTime;
+
+/// Default lag of the definitive product, s of mission time (`[product] lag`).
+pub const DEFAULT_LAG_S: f64 = 1500.0;
+
+/// The smoother over a sliding window. `N` must be `3 + C`.
+#[derive(Debug, Clone)]
+pub struct WindowedSmoother<const C: usize, const N: usize> {
+    tuning: FilterTuning,
+    lag_ns: i64,
+    step_ns: i64,
+    /// The filter state just before `events[0]` (none before the first valid star frame).
+    initial: Option<Ekf<C>>,
+    /// The events not yet released, in stream order.
+    events: Vec<Event>,
+    /// The end of the block to release next (set at the first gyro epoch).
+    cut: Option<i64>,
+}
+
+impl<const C: usize, const N: usize> WindowedSmoother<C, N> {
+    /// A smoother releasing each row at least `lag_s` s of mission time after it, in blocks of
+    /// `step_s` s (both positive, whole nanoseconds).
+    pub fn new(tuning: FilterTuning, lag_s: f64, step_s: f64) -> Self {
+        assert_eq!(N, 3 + C, "WindowedSmoother::<C, N> needs N = 3 + C");
+        WindowedSmoother {
+            tuning,
+            lag_ns: (lag_s * 1e9).round() as i64,
+            step_ns: ((step_s * 1e9).round() as i64).max(1),
+            initial: None,
+            events: Vec::new(),
+            cut: None,
+        }
+    }
+
+    /// Events held (the window), for memory accounting.
+    pub fn held(&self) -> usize {
+        self.events.len()
+    }
+
+    /// The next merged event (stream order); appends the rows it makes final to `out`.
+    pub fn push(&mut self, event: &Event, out: &mut Vec<Estimate>) -> Result<(), EstimateError> {
+        self.events.push(*event);
+        let Event::Record { time, .. } = event else {
+            return Ok(());
+        };
+        let cut = *self
+            .cut
+            .get_or_insert(time.ns().saturating_add(self.step_ns));
+        if time.ns() >= cut.saturating_add(self.lag_ns) {
+            self.release(cut, out)?;
+            self.cut = Some(cut.saturating_add(self.step_ns));
+        }
+        Ok(())
+    }
+
+    /// The stream has ended: every row still held, smoothed with all the data there is.
+    pub fn finish(&mut self, out: &mut Vec<Estimate>) -> Result<(), EstimateError> {
+        self.release(i64::MAX, out)?;
+        self.cut = None;
+        Ok(())
+    }
+
+    /// Smooths the window and releases the rows before `cut`: the events up to the last
+    /// record before it are dropped, and the filter state after them becomes the window's
+    /// start.
+    fn release(&mut self, cut: i64, out: &mut Vec<Estimate>) -> Result<(), EstimateError> {
+        let split = self
+            .events
+            .iter()
+            .rposition(|e| matches!(e, Event::Record { time, .. } if time.ns() < cut))
+            .map_or(0, |i| i + 1);
+        if split == 0 {
+            return Ok(());
+        }
+        let started =
+            self.initial.is_some() || self.events.iter().any(|e| matches!(e, Event::Star { .. }));
+        if started {
+            let (estimates, state) =
+                smooth_window::<C, N>(self.initial.take(), &self.events, self.tuning, split)?;
+            out.extend(estimates.into_iter().filter(|e| e.time < MissionTime(cut)));
+            self.initial = state;
+        }
+        self.events.drain(..split);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimators::C15;
+    use crate::estimators::smoother::smooth;
+
+    fn simulate(name: &str, duration: Option<f64>) -> (crate::sim::SimData, FilterTuning) {
+        let mut s = crate::scenario::Scenario::from_file(std::path::Path::new(&format!(
+            "launch/scenarios/{name}.toml"
+        )))
+        .unwrap();
+        if let Some(d) = duration {
+            s.duration = d;
+        }
+        let tuning = FilterTuning {
+            noise: s.gyro.noise,
+            ..FilterTuning::default()
+        };
+        (
+            crate::sim::Simulation::new(s.sim_config().unwrap()).collect_all(),
+            tuning,
+        )
+    }
+
+    fn events(name: &str, duration: f64) -> Vec<Event> {
+        let (d, _) = simulate(name, Some(duration));
+        crate::estimators::events::merge(&d.gyro, &d.stars)
+            .unwrap()
+            .0
+    }
+
+    fn windowed(events: &[Event], lag: f64, step: f64, batch: usize) -> Vec<Estimate> {
+        windowed_tuned(events, FilterTuning::default(), lag, step, batch)
+    }
+
+    fn windowed_tuned(
+        events: &[Event],
+        tuning: FilterTuning,
+        lag: f64,
+        step: f64,
+        batch: usize,
+    ) -> Vec<Estimate> {
+        let mut w = WindowedSmoother::<C15, 15>::new(tuning, lag, step);
+        let mut out = Vec::new();
+        for chunk in events.chunks(batch) {
+            for e in chunk {
+                w.push(e, &mut out).unwrap();
+            }
+        }
+        w.finish(&mut out).unwrap();
+        out
+    }
+
+    /// A window longer than the run is the whole-span smoother, bit for bit; rows come out
+    /// once each, in time order, whatever the batching.
+    #[test]
+    fn a_window_longer_than_the_run_is_the_whole_span_smoother() {
+        let ev = events("nominal", 400.0);
+        let whole = smooth::<C15, 15>(&ev, FilterTuning::default())
+            .unwrap()
+            .estimates;
+        assert_eq!(windowed(&ev, 1000.0, 1000.0, 7), whole);
+    }
+
+    /// Short windows: every epoch once and in order, and the rows do not depend on how the
+    /// events were batched (the streamed run's batches are not the offline run's).
+    #[test]
+    fn rows_are_released_once_in_order_whatever_the_batching() {
+        let ev = events("nominal", 400.0);
+        let whole = smooth::<C15, 15>(&ev, FilterTuning::default())
+            .unwrap()
+            .estimates;
+        let a = windowed(&ev, 60.0, 25.0, 1);
+        let b = windowed(&ev, 60.0, 25.0, 333);
+        assert_eq!(a, b);
+        let times: Vec<_> = a.iter().map(|e| e.time).collect();
+        let want: Vec<_> = whole.iter().map(|e| e.time).collect();
+        assert_eq!(times, want);
+        let flags = |v: &[Estimate]| v.iter().map(|e| e.flags).collect::<Vec<_>>();
+        assert_eq!(flags(&a), flags(&whole));
+        // The last block, smoothed with everything, is the whole-span smoother's.
+        assert_eq!(a.last(), whole.last());
+    }
+
+    /// The cost of the window against the whole-span smoother on a full orbit with an 800 s
+    /// starless interval (HRG noise, its own tuning): whole-span pointing within 0.01″ (the
+    /// issue's bound) at the default lag, for the steps measured in docs/accuracy.md.
+    #[test]
+    fn the_window_costs_at_most_a_hundredth_of_an_arcsecond() {
+        let (d, tuning) = simulate("starless_800_hrg", None);
+        let ev = crate::estimators::events::merge(&d.gyro, &d.stars)
+            .unwrap()
+            .0;
+        let whole = smooth::<C15, 15>(&ev, tuning).unwrap().estimates;
+        let pointing = |e: &[Estimate]| {
+            crate::metrics::metrics(e, &d.truth, |_| true)
+                .unwrap()
+                .pointing_arcsec()
+        };
+        let reference = pointing(&whole);
+        for step in [300.0, 750.0, 1500.0] {
+            let w = windowed_tuned(&ev, tuning, DEFAULT_LAG_S, step, 4096);
+            assert_eq!(w.len(), whole.len());
+            let worst = w
+                .iter()
+                .zip(&whole)
+                .map(|(a, b)| crate::attitude::attitude_error(&a.attitude, &b.attitude).norm())
+                .fold(0.0, f64::max)
+                / crate::units::ARCSEC;
+            let p = pointing(&w);
+            eprintln!(
+                "step {step}: pointing {p:.4}″ against {reference:.4}″, worst row {worst:.4}″"
+            );
+            assert!(
+                (p - reference).abs() <= 0.01,
+                "step {step}: {p} vs {reference}"
+            );
+        }
+    }
+}
