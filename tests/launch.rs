@@ -16,43 +16,51 @@ fn data_lines(path: &Path) -> Vec<String> {
         .collect()
 }
 
-/// Every launch file's whole-span pointing bound (″) and its number of starless intervals.
+/// Every launch file's whole-span pointing bound (″) of its definitive product and its number
+/// of starless intervals.
 /// Each run is seeded and filtered with its scenario's own gyro noise (Table 6.1 where the
 /// scenario lacks N or K), so its figure is fixed (the comment); the bound is that figure + 25 %,
 /// room for a deliberate change of tuning or noise draw and none for a broken estimator or
 /// splice (which give arcseconds to arcminutes more). Lower is never a failure. A new launch
 /// file needs its line here.
 const LAUNCH_FILES: [(&str, f64, usize); 30] = [
-    ("axis_slews", 0.62, 0),              // 0.493″
-    ("default", 1.36, 1),                 // 1.085″
-    ("high_slew", 1.22, 0),               // 0.969″
-    ("icesat_gyros", 0.61, 0),            // 0.486″
-    ("latency", 0.66, 0),                 // 0.526″
-    ("low_beta_day", 1.55, 15),           // 1.235″
-    ("noise_case1_awn", 0.48, 0),         // 0.383″
-    ("noise_case2_arw", 0.54, 0),         // 0.428″
-    ("noise_case3_rrw", 0.53, 0),         // 0.423″
-    ("noise_case4_all", 0.59, 0),         // 0.468″
-    ("nominal", 0.58, 0),                 // 0.463″
-    ("nominal_jitter", 0.86, 0),          // 0.682″
-    ("one_day", 0.96, 7),                 // 0.764″
-    ("replay-files", 0.59, 1),            // 0.468″
-    ("rtw_scan_hrg", 0.52, 0),            // 0.413″
-    ("rtw_starless_0000", 0.61, 0),       // 0.484″
-    ("rtw_starless_0500", 0.78, 1),       // 0.623″
-    ("rtw_starless_1000", 1.79, 1),       // 1.428″
-    ("rtw_starless_1500", 5.34, 1),       // 4.268″
-    ("rtw_starless_2000", 7.01, 1),       // 5.602″
-    ("rtw_starless_2000_hrg", 0.89, 1),   // 0.711″
-    ("star_vectors", 0.50, 0),            // 0.397″
-    ("starless_800", 1.36, 1),            // 1.085″
-    ("starless_800_hrg", 0.56, 1),        // 0.444″
-    ("starless_sweep_0000", 0.58, 0),     // 0.463″
-    ("starless_sweep_0500", 0.95, 1),     // 0.753″
-    ("starless_sweep_1000", 2.52, 1),     // 2.010″
-    ("starless_sweep_1500", 4.03, 1),     // 3.219″
-    ("starless_sweep_2000", 8.86, 1),     // 7.082″
-    ("starless_sweep_2000_hrg", 1.13, 1), // 0.907″
+    ("axis_slews", 0.35, 0),              // 0.273″
+    ("default", 1.29, 1),                 // 1.027″
+    ("high_slew", 0.35, 0),               // 0.277″
+    ("icesat_gyros", 0.35, 0),            // 0.274″
+    ("latency", 0.32, 0),                 // 0.254″
+    ("low_beta_day", 1.49, 15),           // 1.185″
+    ("noise_case1_awn", 0.26, 0),         // 0.206″
+    ("noise_case2_arw", 0.32, 0),         // 0.252″
+    ("noise_case3_rrw", 0.27, 0),         // 0.215″
+    ("noise_case4_all", 0.34, 0),         // 0.270″
+    ("nominal", 0.35, 0),                 // 0.273″
+    ("nominal_jitter", 0.71, 0),          // 0.568″
+    ("one_day", 0.85, 7),                 // 0.676″
+    ("replay-files", 0.35, 1),            // 0.277″
+    ("rtw_scan_hrg", 0.32, 0),            // 0.255″
+    ("rtw_starless_0000", 0.34, 0),       // 0.266″
+    ("rtw_starless_0500", 0.61, 1),       // 0.487″
+    ("rtw_starless_1000", 1.73, 1),       // 1.379″
+    ("rtw_starless_1500", 5.32, 1),       // 4.255″
+    ("rtw_starless_2000", 7.00, 1),       // 5.595″
+    ("rtw_starless_2000_hrg", 0.81, 1),   // 0.645″
+    ("star_vectors", 0.30, 0),            // 0.235″
+    ("starless_800", 1.29, 1),            // 1.027″
+    ("starless_800_hrg", 0.44, 1),        // 0.350″
+    ("starless_sweep_0000", 0.35, 0),     // 0.273″
+    ("starless_sweep_0500", 0.82, 1),     // 0.653″
+    ("starless_sweep_1000", 2.47, 1),     // 1.973″
+    ("starless_sweep_1500", 4.00, 1),     // 3.195″
+    ("starless_sweep_2000", 8.84, 1),     // 7.066″
+    ("starless_sweep_2000_hrg", 1.09, 1), // 0.865″
+];
+
+/// The definitive product's goals on the shipped launch files, whole span (issue 16).
+const GOALS: [(&str, f64); 3] = [
+    ("nominal", 0.30),
+    ("starless_800_hrg", 0.40),
+    ("rtw_starless_2000_hrg", 0.75),
 ];
 
 #[test]
@@ -101,6 +109,27 @@ fn every_launch_file_runs_offline() {
             pointing > 0.0 && pointing < bound,
             "{stem}: pointing {pointing}″, bound {bound}″"
         );
+        // The definitive product is the smoother's (and the splices'): never worse than the
+        // quicklook's filter rows over the same span (seen: at most 0.83 of it, nominal_jitter).
+        let quicklook = summary["quicklook"]["metrics"]["whole"]["pointing_arcsec"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{stem}: no quicklook pointing"));
+        assert!(
+            pointing <= 0.9 * quicklook,
+            "{stem}: product {pointing}″, quicklook {quicklook}″"
+        );
+        assert_eq!(summary["quicklook"]["rows"], rows, "{stem}");
+        assert_eq!(
+            data_lines(&out.join("quicklook.csv")).len() as u64,
+            rows + 1,
+            "{stem}"
+        );
+        if let Some((_, goal)) = GOALS.iter().find(|(g, _)| *g == stem) {
+            assert!(
+                pointing <= *goal,
+                "{stem}: {pointing}″ misses its goal {goal}″"
+            );
+        }
         let found = summary["gaps"].as_array().unwrap();
         assert_eq!(found.len(), gaps, "{stem}: {found:?}");
         for g in found {

@@ -40,7 +40,27 @@ fn default_launch_splices_its_gap_and_equals_offline() {
         product == reference,
         "streamed product differs from offline"
     );
+    for file in ["quicklook.csv", "quicklook.aem", "product.aem"] {
+        assert!(
+            std::fs::read(tmp.path().join("max").join(file)).unwrap()
+                == std::fs::read(tmp.path().join("offline").join(file)).unwrap(),
+            "streamed {file} differs from offline"
+        );
+    }
     let s = summary(&tmp.path().join("max"));
+    // Both products' metrics: the definitive one beats the quicklook over the gap's samples.
+    let (definitive, quick) = (
+        s["metrics"]["starless"]["pointing_arcsec"]
+            .as_f64()
+            .unwrap(),
+        s["quicklook"]["metrics"]["starless"]["pointing_arcsec"]
+            .as_f64()
+            .unwrap(),
+    );
+    assert!(
+        definitive < 0.5 * quick,
+        "{definitive}″ vs quicklook {quick}″"
+    );
     let gaps = s["gaps"].as_array().unwrap();
     assert_eq!(gaps.len(), 1, "{s}");
     let g = &gaps[0];

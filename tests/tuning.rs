@@ -123,6 +123,8 @@ fn a_tuned_run_streams_records_and_replays_as_offline() {
         streamed == reference,
         "streamed and offline products differ"
     );
+    let quicklook = |dir: &Path| std::fs::read(dir.join("quicklook.csv")).unwrap();
+    assert!(quicklook(&run) == quicklook(&tmp.path().join("offline")));
     let tuning = &summary(&run)["tuning"];
     assert_eq!(tuning["values"]["initial_attitude_sigma"], 2e-5);
     assert_eq!(tuning["values"]["noise"]["rate_random_walk"], 7.733e-9);

@@ -179,6 +179,37 @@ mod tests {
         assert_eq!(windowed(&ev, 1000.0, 1000.0, 7), whole);
     }
 
+    /// Rows leave a block at a time, each with at least `lag` and less than `lag + step` s of
+    /// data after it (the last blocks, at the end of the stream, excepted).
+    #[test]
+    fn rows_wait_between_lag_and_lag_plus_step() {
+        let ev = events("nominal", 400.0);
+        let (lag, step) = (60.0, 25.0);
+        let mut w = WindowedSmoother::<C15, 15>::new(FilterTuning::default(), lag, step);
+        let mut out = Vec::new();
+        let mut blocks = 0;
+        for e in &ev {
+            let before = out.len();
+            w.push(e, &mut out).unwrap();
+            let Event::Record { time, .. } = e else {
+                assert_eq!(out.len(), before, "only a gyro epoch releases rows");
+                continue;
+            };
+            if out.len() > before {
+                blocks += 1;
+                let now = time.ns() as f64 * 1e-9;
+                let oldest = out[before].time.ns() as f64 * 1e-9;
+                let newest = out[out.len() - 1].time.ns() as f64 * 1e-9;
+                assert!(now - newest >= lag, "{newest} released at {now}");
+                assert!(
+                    now - oldest < lag + step + 0.1,
+                    "{oldest} released at {now}"
+                );
+            }
+        }
+        assert!(blocks >= 12, "{blocks} blocks");
+    }
+
     /// Short windows: every epoch once and in order, and the rows do not depend on how the
     /// events were batched (the streamed run's batches are not the offline run's).
     #[test]
