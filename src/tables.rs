@@ -292,7 +292,7 @@ pub fn dissertation_tables(
          (diss.) with padstream's on the same set-up. IN_EKF6/IN_EKF15: EKF with the batch \
          6/15 splice inside the starless intervals (the dissertation's rows); RTS15: our smoother over the \
          whole span; IN_RTS15: EKF15 with the RTS15 smoother splice. Splices replace regardless of the |R| ≤ 3 check here. \
-         STREAMED: the product of the bus pipeline (`padstream launch`: EKF15, the gap detector, the batch node's RTS15 splice where it passes the check, bounded buffers; equal byte for byte to `padstream run --offline`)."
+         STREAMED: the definitive product of the bus pipeline (`padstream launch`: EKF15 smoothed by its windowed RTS15, lag and step 1500 s, the gap detector, the batch node's RTS15 splice where it passes the check, bounded buffers; equal byte for byte to `padstream run --offline`)."
     );
     let labels = ["EKF6", "EKF15", "BATCH6", "BATCH15", "RTS15"];
     for (name, title, reference) in [
