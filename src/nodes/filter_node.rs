@@ -20,6 +20,9 @@ pub struct Counters {
     pub dropped: u64,
     /// Messages published.
     pub published: u64,
+    /// Accepted star frames outside the span of the gyro data, so never applied (set once both
+    /// streams ended, by [`FilterNode::report_unused_stars`]).
+    pub unused_stars: u64,
 }
 
 /// A rejected message: which stream, its sequence number and why.
@@ -196,9 +199,10 @@ impl<const C: usize> FilterNode<C> {
 
     /// Says, once both streams have ended, how many star frames fell outside the gyro data
     /// and were not used (a frame stamped at the end of the last gyro interval has no epoch
-    /// after it to be applied at); returns the count.
-    pub fn report_unused_stars(&self) -> u64 {
+    /// after it to be applied at); counts them in `counters.unused_stars` and returns the count.
+    pub fn report_unused_stars(&mut self) -> u64 {
         let unused = self.merger.unused_stars();
+        self.counters.unused_stars = unused;
         if unused > 0 {
             tracing::warn!(
                 frames = unused,
@@ -287,5 +291,33 @@ mod tests {
             streamed == offline,
             "streamed estimates differ from the offline run"
         );
+    }
+
+    /// A star frame stamped at the end of the last gyro interval has no epoch to be applied
+    /// at: it is counted (the summary's `nodes.ekf.unused_stars`), not silently lost.
+    #[test]
+    fn a_star_frame_after_the_last_gyro_epoch_is_counted_unused() {
+        let mut s = Scenario::builtin_default();
+        s.duration = 20.0;
+        let d = Simulation::new(s.sim_config().unwrap()).collect_all();
+        let mut node = FilterNode::<C15>::new(FilterTuning::default());
+        for g in &d.gyro {
+            node.on_gyro(&gyro_to_wire(g));
+        }
+        let last = d.gyro.last().unwrap();
+        let end = last.time.ns() + last.interval_ns;
+        let mut late = star_to_wire(&d.stars[0]);
+        for f in d.stars.iter().filter(|f| f.time.ns() < end) {
+            node.on_star(&star_to_wire(f));
+        }
+        late.time_ns = end;
+        node.on_star(&late);
+        node.on_star_end();
+        let mut out = Vec::new();
+        node.poll(&mut out).unwrap();
+        assert_eq!(out.len(), d.gyro.len());
+        assert_eq!(node.report_unused_stars(), 1);
+        assert_eq!(node.counters.unused_stars, 1);
+        assert_eq!(node.counters.rejected, 0);
     }
 }

@@ -578,6 +578,7 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
             "rejected": counters.rejected,
             "dropped": counters.dropped,
             "published": estimates.len(),
+            "unused_stars": counters.unused_stars,
         }
     });
     let counts = RunCounts {

@@ -710,10 +710,20 @@ impl NodeCounters {
     /// The JSON line `{"node": …, "received": …, …}`, with what this process saw of ports
     /// the run did not start: `foreign_ports`, and `foreign_rejected` messages of theirs.
     pub fn json_line(&self, node: &str) -> String {
+        self.json_line_with(node, &[])
+    }
+
+    /// [`Self::json_line`] with a node's own counters added (`extra`: name, count; names are
+    /// the node's own, plain identifiers).
+    pub fn json_line_with(&self, node: &str, extra: &[(&str, u64)]) -> String {
         let (ports, rejected) = membership::foreign_counts();
+        let mut own = String::new();
+        for (name, count) in extra {
+            own.push_str(&format!(",\"{name}\":{count}"));
+        }
         format!(
             "{{\"node\":\"{node}\",\"received\":{},\"rejected\":{},\"dropped\":{},\"published\":{},\
-             \"foreign_ports\":{ports},\"foreign_rejected\":{rejected}}}",
+             \"foreign_ports\":{ports},\"foreign_rejected\":{rejected}{own}}}",
             self.received, self.rejected, self.dropped, self.published
         )
     }

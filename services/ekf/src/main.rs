@@ -69,7 +69,12 @@ fn main() -> anyhow::Result<()> {
     } else {
         run::<C15>(&ports, health, tuning, smoother)?
     };
-    println!("{}", counters.json_line("ekf"));
+    println!(
+        "{}",
+        counters
+            .0
+            .json_line_with("ekf", &[("unused_stars", counters.1)])
+    );
     Ok(())
 }
 
@@ -78,7 +83,7 @@ fn run<const C: usize>(
     health: &Health,
     tuning: FilterTuning,
     mut smoother: DefinitiveSmoother,
-) -> anyhow::Result<NodeCounters> {
+) -> anyhow::Result<(NodeCounters, u64)> {
     let mut node = FilterNode::<C>::new(tuning);
     let mut estimates = Vec::new();
     let mut events = Vec::new();
@@ -188,7 +193,7 @@ fn run<const C: usize>(
     }
     counters.received = node.counters.received;
     counters.rejected = node.counters.rejected;
-    Ok(counters)
+    Ok((counters, node.counters.unused_stars))
 }
 
 /// Publishes the smoother's rows; one that cannot be sent is counted as dropped.
