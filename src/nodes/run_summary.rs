@@ -81,8 +81,12 @@ pub struct SummaryBuilder {
 impl SummaryBuilder {
     /// A summary of a run of `facts`' source.
     pub fn new(facts: SourceFacts) -> SummaryBuilder {
+        Self::of_facts(std::sync::Arc::new(facts))
+    }
+
+    fn of_facts(facts: std::sync::Arc<SourceFacts>) -> SummaryBuilder {
         SummaryBuilder {
-            facts: std::sync::Arc::new(facts),
+            facts,
             cursor: 0,
             rows: 0,
             by_source: [0; 5],
@@ -140,15 +144,7 @@ impl SummaryBuilder {
     /// A builder for another set of rows of the same run (the quicklook beside the product),
     /// sharing this one's source facts (the truth is the big part).
     pub fn sibling(&self) -> SummaryBuilder {
-        SummaryBuilder {
-            facts: self.facts.clone(),
-            cursor: 0,
-            rows: 0,
-            by_source: [0; 5],
-            whole: Accumulator::default(),
-            starless: Accumulator::default(),
-            gaps: Vec::new(),
-        }
+        Self::of_facts(self.facts.clone())
     }
 
     /// Rows seen.
