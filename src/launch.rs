@@ -181,6 +181,26 @@ pub enum NodeKind {
     Product,
     /// Writes every topic of the run to one recording (`padstream replay` plays it back).
     Recorder,
+    /// A program of the user's (`command`), in the role `role`: started, supervised and read
+    /// like padstream's own nodes (messages/README.md, "What a plug-in filter must do").
+    External,
+}
+
+/// What an external node stands in for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Role {
+    /// The filter: takes the gyro and star streams, publishes `attitude/ekf` and
+    /// `attitude/smoothed` and their ends, in place of the `ekf` node.
+    Filter,
+}
+
+impl NodeSpec {
+    /// Whether the node is the run's filter: the `ekf` node or an external one in that role.
+    pub fn is_filter(&self) -> bool {
+        self.kind == NodeKind::Ekf
+            || (self.kind == NodeKind::External && self.role == Some(Role::Filter))
+    }
 }
 
 /// What the launcher does when a node fails (exits non-zero, is killed, or stalls past
@@ -218,6 +238,14 @@ pub struct NodeSpec {
     /// Extra command-line arguments.
     #[serde(default)]
     pub args: Vec<String>,
+    /// An external node's program and its arguments (`command = ["prog", "arg", …]`); an
+    /// element starting with `./` or `../` is a path relative to the launch file, resolved when
+    /// the file is loaded. The launcher appends its own arguments, as to its nodes.
+    #[serde(default)]
+    pub command: Vec<String>,
+    /// An external node's role (`role = "filter"`).
+    #[serde(default)]
+    pub role: Option<Role>,
     /// Restart policy (`restart = "never" | "on-failure"`, default never).
     #[serde(default)]
     pub restart: Restart,
@@ -635,6 +663,28 @@ impl Launch {
                     format!("{} is not between 0 and 600 s", n.restart_delay),
                 ));
             }
+            let external = n.kind == NodeKind::External;
+            if external && (n.command.is_empty() || n.command[0].is_empty()) {
+                return Err(invalid(
+                    &format!("node[{i}].command"),
+                    "an external node needs `command = [\"program\", …]`".into(),
+                ));
+            }
+            if external && n.role.is_none() {
+                return Err(invalid(
+                    &format!("node[{i}].role"),
+                    "an external node needs a role (`role = \"filter\"`)".into(),
+                ));
+            }
+            if !external && (!n.command.is_empty() || n.role.is_some()) {
+                return Err(invalid(
+                    &format!("node[{i}].command"),
+                    format!(
+                        "only an external node has a command and a role; `{}` is padstream's own",
+                        n.name
+                    ),
+                ));
+            }
             if n.optional && n.kind != NodeKind::Recorder {
                 return Err(invalid(
                     &format!("node[{i}].optional"),
@@ -663,7 +713,18 @@ impl Launch {
                 ));
             }
         };
-        let count = |k: NodeKind| raw.node.iter().filter(|n| n.kind == k).count();
+        let count = |k: NodeKind| {
+            raw.node
+                .iter()
+                .filter(|n| {
+                    if k == NodeKind::Ekf {
+                        n.is_filter()
+                    } else {
+                        n.kind == k
+                    }
+                })
+                .count()
+        };
         // A run that cannot end in a product is refused now, not when it has run to the end.
         for (kind, name, role) in [
             (
@@ -676,7 +737,12 @@ impl Launch {
                 "star-replay",
                 "publishes the star stream",
             ),
-            (NodeKind::Ekf, "ekf", "makes the attitude estimates"),
+            (
+                NodeKind::Ekf,
+                "filter",
+                "makes the attitude estimates: an `ekf` node, or an `external` node with \
+                 `role = \"filter\"`",
+            ),
             (NodeKind::Product, "product", "writes the product"),
         ] {
             match count(kind) {
@@ -730,7 +796,18 @@ impl Launch {
             splice,
             product: raw.product,
             supervision: Supervision { stall_timeout_s },
-            nodes: raw.node,
+            nodes: raw
+                .node
+                .into_iter()
+                .map(|mut n| {
+                    for part in &mut n.command {
+                        if part.starts_with("./") || part.starts_with("../") {
+                            *part = base.join(&*part).display().to_string();
+                        }
+                    }
+                    n
+                })
+                .collect(),
             file: path.to_path_buf(),
         })
     }
@@ -790,7 +867,7 @@ mod tests {
         let e = bare(&format!(
             "{GOOD}{NODES}[[node]]\nname = \"e2\"\nkind = \"ekf\"\n"
         ));
-        assert!(e.contains("2 `ekf` nodes: a run has exactly one"), "{e}");
+        assert!(e.contains("2 `filter` nodes: a run has exactly one"), "{e}");
         let e = bare(&format!(
             "{GOOD}{NODES}[[node]]\nname = \"r1\"\nkind = \"recorder\"\n\
              [[node]]\nname = \"r2\"\nkind = \"recorder\"\n"

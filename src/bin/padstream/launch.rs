@@ -70,7 +70,7 @@ fn start_order(kind: NodeKind) -> u8 {
         NodeKind::Product | NodeKind::Recorder => 0,
         NodeKind::Batch => 1,
         NodeKind::GapDetector => 2,
-        NodeKind::Ekf => 3,
+        NodeKind::Ekf | NodeKind::External => 3,
         NodeKind::StarReplay => 4,
         NodeKind::GyroReplay => 5,
     }

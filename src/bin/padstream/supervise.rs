@@ -100,6 +100,8 @@ pub struct Attempt<'a> {
 
 fn binary(kind: NodeKind) -> &'static str {
     match kind {
+        // Its own program (`program`); the name only for messages.
+        NodeKind::External => "external",
         NodeKind::GyroReplay => "padstream-gyro-replay",
         NodeKind::StarReplay => "padstream-star-replay",
         NodeKind::Ekf => "padstream-ekf",
@@ -111,19 +113,41 @@ fn binary(kind: NodeKind) -> &'static str {
 }
 
 /// How many subscribers of a node's output stream its publishers wait for.
-fn consumers(kind: NodeKind, nodes: &[NodeSpec]) -> usize {
+fn consumers(node: &NodeSpec, nodes: &[NodeSpec]) -> usize {
     let count = |ks: &[NodeKind]| nodes.iter().filter(|n| ks.contains(&n.kind)).count();
+    let filters = nodes.iter().filter(|n| n.is_filter()).count();
     // A recorder subscribes to every published topic.
     let recorders = count(&[NodeKind::Recorder]);
-    match kind {
+    match node.kind {
         NodeKind::GyroReplay | NodeKind::StarReplay => {
-            count(&[NodeKind::Ekf, NodeKind::GapDetector, NodeKind::Batch]) + recorders
+            filters + count(&[NodeKind::GapDetector, NodeKind::Batch]) + recorders
         }
-        NodeKind::Ekf | NodeKind::GapDetector | NodeKind::Batch => {
+        NodeKind::Ekf | NodeKind::GapDetector | NodeKind::Batch | NodeKind::External => {
             count(&[NodeKind::Product]) + recorders
         }
         NodeKind::Product | NodeKind::Recorder => 0,
     }
+}
+
+/// The program a node runs: padstream's service binary, or an external node's command.
+fn program(node: &NodeSpec) -> anyhow::Result<PathBuf> {
+    if node.kind != NodeKind::External {
+        return locate(binary(node.kind));
+    }
+    let name = node.command.first().map(String::as_str).unwrap_or_default();
+    let path = PathBuf::from(name);
+    if name.contains('/') {
+        if !path.is_file() {
+            bail!("node `{}`: {name}: no such program", node.name);
+        }
+        return Ok(path);
+    }
+    std::env::var_os("PATH")
+        .iter()
+        .flat_map(std::env::split_paths)
+        .map(|dir| dir.join(name))
+        .find(|p| p.is_file())
+        .with_context(|| format!("node `{}`: `{name}` is not on the PATH", node.name))
 }
 
 /// The service binaries live beside this one (cargo builds the workspace's binaries into one
@@ -143,9 +167,7 @@ pub fn locate(name: &str) -> anyhow::Result<PathBuf> {
 
 /// Every binary the nodes need, found before anything starts.
 pub fn locate_all(nodes: &[NodeSpec]) -> anyhow::Result<()> {
-    nodes
-        .iter()
-        .try_for_each(|n| locate(binary(n.kind)).map(|_| ()))
+    nodes.iter().try_for_each(|n| program(n).map(|_| ()))
 }
 
 /// What a node's stdout ended with: its counters line and, from the product, the summary.
@@ -162,7 +184,8 @@ struct Running {
 
 impl Attempt<'_> {
     fn command(&self, node: &NodeSpec) -> anyhow::Result<Command> {
-        let mut cmd = Command::new(locate(binary(node.kind))?);
+        let mut cmd = Command::new(program(node)?);
+        cmd.args(node.command.iter().skip(1));
         // Sends wait a little longer than the supervisor does: a stall is the supervisor's
         // to handle, before a producer gives up and counts a drop.
         let patience = self.stall_timeout + padstream::nodes::supervision::WAITED_ON;
@@ -171,7 +194,7 @@ impl Attempt<'_> {
             .arg("--prefix")
             .arg(self.prefix.as_str())
             .arg("--consumers")
-            .arg(consumers(node.kind, self.nodes).to_string())
+            .arg(consumers(node, self.nodes).to_string())
             .arg("--stall-timeout")
             .arg(patience.as_secs_f64().to_string())
             .args(&node.args)
