@@ -801,7 +801,9 @@ impl Launch {
                 .into_iter()
                 .map(|mut n| {
                     for part in &mut n.command {
-                        if part.starts_with("./") || part.starts_with("../") {
+                        if let Some(rest) = part.strip_prefix("./") {
+                            *part = base.join(rest).display().to_string();
+                        } else if part.starts_with("../") {
                             *part = base.join(&*part).display().to_string();
                         }
                     }
