@@ -3,18 +3,7 @@
 
 mod common;
 
-use common::{ok, padstream};
-
-use std::path::Path;
-
-fn data_lines(path: &Path) -> Vec<String> {
-    std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(str::to_string)
-        .collect()
-}
+use common::{data_lines, ok, padstream};
 
 /// Every launch file's whole-span pointing bound (″) of its definitive product and its number
 /// of starless intervals.

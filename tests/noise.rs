@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{ok, padstream};
+use common::{data_lines, ok, padstream};
 
 use padstream::noise::allan::TauGrid;
 use padstream::noise::input::from_samples;
@@ -301,15 +301,8 @@ fn filter_config_round_trip() {
         "--out",
         run.to_str().unwrap(),
     ]));
-    let rows = |p: &std::path::Path| -> Vec<String> {
-        let text = std::fs::read_to_string(p).unwrap();
-        text.lines()
-            .filter(|l| !l.starts_with('#'))
-            .map(str::to_string)
-            .collect()
-    };
     assert!(
-        rows(&run.join("quicklook.csv")) == rows(&fitted),
+        data_lines(&run.join("quicklook.csv")) == data_lines(&fitted),
         "the launched tuning file gave other rows than estimate --filter-config"
     );
     let summary: serde_json::Value =

@@ -7,7 +7,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{launched, offline, ok, padstream, summary};
+use common::{data_lines, launched, offline, ok, padstream, summary};
 
 /// launch/starless_800_hrg.toml in `dir`, its scenario path made absolute, with `filter` added
 /// to its `[filter]` and `nodes` to its nodes.
@@ -24,15 +24,6 @@ fn hrg_launch(dir: &Path, name: &str, filter: &str, nodes: &str) -> PathBuf {
     let path = dir.join(format!("launch-{name}.toml"));
     std::fs::write(&path, text).unwrap();
     path
-}
-
-fn data_lines(path: &Path) -> Vec<String> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(str::to_string)
-        .collect()
 }
 
 fn pointing(s: &serde_json::Value) -> f64 {

@@ -201,3 +201,14 @@ pub fn launch_default_paced(out: &Path, extra: &[&str]) -> std::process::Child {
         .spawn()
         .expect("start padstream launch")
 }
+
+/// The lines of a product-format file without its `#` header lines (the column line stays).
+#[allow(dead_code)]
+pub fn data_lines(path: &Path) -> Vec<String> {
+    std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(str::to_string)
+        .collect()
+}
