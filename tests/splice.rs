@@ -40,7 +40,8 @@ fn default_launch_splices_its_gap_and_equals_offline() {
         product == reference,
         "streamed product differs from offline"
     );
-    for file in ["quicklook.csv", "quicklook.aem", "product.aem"] {
+    // The AEMs carry the run's creation date; tests/aem.rs compares them at a fixed one.
+    for file in ["quicklook.csv"] {
         assert!(
             std::fs::read(tmp.path().join("max").join(file)).unwrap()
                 == std::fs::read(tmp.path().join("offline").join(file)).unwrap(),
