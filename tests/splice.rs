@@ -41,13 +41,11 @@ fn default_launch_splices_its_gap_and_equals_offline() {
         "streamed product differs from offline"
     );
     // The AEMs carry the run's creation date; tests/aem.rs compares them at a fixed one.
-    for file in ["quicklook.csv"] {
-        assert!(
-            std::fs::read(tmp.path().join("max").join(file)).unwrap()
-                == std::fs::read(tmp.path().join("offline").join(file)).unwrap(),
-            "streamed {file} differs from offline"
-        );
-    }
+    let quicklook = |run: &str| std::fs::read(tmp.path().join(run).join("quicklook.csv")).unwrap();
+    assert!(
+        quicklook("max") == quicklook("offline"),
+        "streamed quicklook differs from offline"
+    );
     let s = summary(&tmp.path().join("max"));
     // Both products' metrics: the definitive one beats the quicklook over the gap's samples.
     let (definitive, quick) = (
