@@ -34,6 +34,7 @@ use crate::estimators::tuning::{TuningError, TuningKeys};
 use crate::formats::bounded_read::{MAX_MAX_RECORD_BYTES, MIN_MAX_RECORD_BYTES};
 use crate::formats::telemetry_dir::TelemetryPaths;
 use crate::formats::validation::InputOptions;
+use padstream_messages::topics::FilterName;
 
 /// Why a launch file cannot be used; each variant names the file and the key.
 #[derive(Debug, thiserror::Error)]
@@ -195,8 +196,14 @@ pub enum Role {
     Filter,
 }
 
+/// `a, b, c`: the nodes' names, for messages.
+fn names(nodes: &[&NodeSpec]) -> String {
+    let names: Vec<&str> = nodes.iter().map(|n| n.name.as_str()).collect();
+    names.join(", ")
+}
+
 impl NodeSpec {
-    /// Whether the node is the run's filter: the `ekf` node or an external one in that role.
+    /// Whether the node is one of the run's filters: the `ekf` node or an external one in that role.
     pub fn is_filter(&self) -> bool {
         self.kind == NodeKind::Ekf
             || (self.kind == NodeKind::External && self.role == Some(Role::Filter))
@@ -381,6 +388,11 @@ pub struct ProductConfig {
     /// `(lag + step) / step` times a whole-span smoother's.
     #[serde(default = "default_lag")]
     pub step: f64,
+    /// The filter node (by name) the products are built from, when a run has several filters
+    /// side by side; after [`Launch::from_file`] always the name of one (the only one, when
+    /// the file names none).
+    #[serde(default)]
+    pub primary: Option<String>,
 }
 
 fn default_lag() -> f64 {
@@ -402,6 +414,7 @@ impl Default for ProductConfig {
             object_id: default_object_id(),
             lag: default_lag(),
             step: default_lag(),
+            primary: None,
         }
     }
 }
@@ -468,6 +481,50 @@ pub struct Launch {
 }
 
 impl Launch {
+    /// The run's filter nodes, in launch-file order, with their names (checked by
+    /// [`Launch::from_file`]: each is a valid [`FilterName`]).
+    pub fn filters(&self) -> Vec<(FilterName, &NodeSpec)> {
+        self.nodes
+            .iter()
+            .filter(|n| n.is_filter())
+            .filter_map(|n| FilterName::new(&n.name).ok().map(|f| (f, n)))
+            .collect()
+    }
+
+    /// The filter the products are built from (`[product] primary`, or the only filter).
+    pub fn primary_filter(&self) -> Option<(FilterName, &NodeSpec)> {
+        let filters = self.filters();
+        match &self.product.primary {
+            Some(p) => filters.into_iter().find(|(f, _)| f.as_str() == p),
+            None => filters.into_iter().next(),
+        }
+    }
+
+    /// How files and summaries name the filter node `name`: `ekf15` (padstream's, with its
+    /// states: `[filter] states` or its own `--states`), `external filter `name``.
+    pub fn filter_label(&self, name: &str) -> String {
+        let Some(node) = self.nodes.iter().find(|n| n.name == name) else {
+            return format!("filter `{name}`");
+        };
+        if node.kind != NodeKind::Ekf {
+            return format!("external filter `{name}`");
+        }
+        let states = node
+            .args
+            .windows(2)
+            .find(|w| w[0] == "--states")
+            .map_or(self.states.to_string(), |w| w[1].clone());
+        format!("ekf{states}")
+    }
+
+    /// Whether the definitive product comes from padstream's windowed smoother: the primary
+    /// filter is padstream's `ekf`, which hosts it. A plug-in's product is its own rows,
+    /// spliced.
+    pub fn smoothes(&self) -> bool {
+        self.primary_filter()
+            .is_some_and(|(_, n)| n.kind == NodeKind::Ekf)
+    }
+
     /// Whether the run splices: it has a gap-detector and a batch node.
     pub fn splices(&self) -> bool {
         let has = |k: NodeKind| self.nodes.iter().any(|n| n.kind == k);
@@ -685,11 +742,11 @@ impl Launch {
                     ),
                 ));
             }
-            if n.optional && n.kind != NodeKind::Recorder {
+            if n.optional && n.kind != NodeKind::Recorder && !n.is_filter() {
                 return Err(invalid(
                     &format!("node[{i}].optional"),
                     format!(
-                        "only a recorder may be optional: the product needs `{}`",
+                        "only a recorder or a filter may be optional: the product needs `{}`",
                         n.name
                     ),
                 ));
@@ -713,18 +770,7 @@ impl Launch {
                 ));
             }
         };
-        let count = |k: NodeKind| {
-            raw.node
-                .iter()
-                .filter(|n| {
-                    if k == NodeKind::Ekf {
-                        n.is_filter()
-                    } else {
-                        n.kind == k
-                    }
-                })
-                .count()
-        };
+        let count = |k: NodeKind| raw.node.iter().filter(|n| n.kind == k).count();
         // A run that cannot end in a product is refused now, not when it has run to the end.
         for (kind, name, role) in [
             (
@@ -736,12 +782,6 @@ impl Launch {
                 NodeKind::StarReplay,
                 "star-replay",
                 "publishes the star stream",
-            ),
-            (
-                NodeKind::Ekf,
-                "filter",
-                "makes the attitude estimates: an `ekf` node, or an `external` node with \
-                 `role = \"filter\"`",
             ),
             (NodeKind::Product, "product", "writes the product"),
         ] {
@@ -760,6 +800,57 @@ impl Launch {
                     ));
                 }
             }
+        }
+        let mut product = raw.product;
+        let filters: Vec<&NodeSpec> = raw.node.iter().filter(|n| n.is_filter()).collect();
+        if filters.is_empty() {
+            return Err(invalid(
+                "node",
+                "no filter node: the run needs one (it makes the attitude estimates: an `ekf` \
+                 node, or an `external` node with `role = \"filter\"`)"
+                    .into(),
+            ));
+        }
+        for n in &filters {
+            if let Err(e) = FilterName::new(&n.name) {
+                return Err(invalid("node.name", e.to_string()));
+            }
+        }
+        match &product.primary {
+            Some(p) if !filters.iter().any(|n| &n.name == p) => {
+                return Err(invalid(
+                    "product.primary",
+                    format!(
+                        "`{p}` is not a filter node of this run (filters: {})",
+                        names(&filters)
+                    ),
+                ));
+            }
+            Some(_) => {}
+            None if filters.len() > 1 => {
+                return Err(invalid(
+                    "product.primary",
+                    format!(
+                        "the run has {} filters ({}): name the one the products are built from",
+                        filters.len(),
+                        names(&filters)
+                    ),
+                ));
+            }
+            None => product.primary = Some(filters[0].name.clone()),
+        }
+        // The primary ekf hosts the definitive product's smoother: without it there is none.
+        if let Some(n) = filters.iter().find(|n| {
+            n.optional && n.kind == NodeKind::Ekf && product.primary.as_ref() == Some(&n.name)
+        }) {
+            return Err(invalid(
+                "node.optional",
+                format!(
+                    "`{}` is the primary filter and hosts the definitive product's smoother: it \
+                     cannot be optional",
+                    n.name
+                ),
+            ));
         }
         for (kind, name) in [
             (NodeKind::GapDetector, "gap-detector"),
@@ -794,7 +885,7 @@ impl Launch {
                 keys,
             },
             splice,
-            product: raw.product,
+            product,
             supervision: Supervision { stall_timeout_s },
             nodes: raw
                 .node
@@ -866,10 +957,31 @@ mod tests {
             NODES.replace("kind = \"product\"", "kind = \"recorder\"")
         ));
         assert!(e.contains("no `product` node"), "{e}");
-        let e = bare(&format!(
-            "{GOOD}{NODES}[[node]]\nname = \"e2\"\nkind = \"ekf\"\n"
-        ));
-        assert!(e.contains("2 `filter` nodes: a run has exactly one"), "{e}");
+        let two = format!("{NODES}[[node]]\nname = \"e2\"\nkind = \"ekf\"\n");
+        let e = bare(&format!("{GOOD}{two}"));
+        assert!(
+            e.contains("key `product.primary`: the run has 2 filters (e, e2): name the one"),
+            "{e}"
+        );
+        let e = bare(&format!("{GOOD}[product]\nprimary = \"g\"\n{two}"));
+        assert!(
+            e.contains("`g` is not a filter node of this run (filters: e, e2)"),
+            "{e}"
+        );
+        let side = Launch::from_text(
+            &format!("{GOOD}[product]\nprimary = \"e2\"\n{two}"),
+            Path::new("x.toml"),
+        )
+        .unwrap();
+        let names: Vec<String> = side.filters().iter().map(|(f, _)| f.to_string()).collect();
+        assert_eq!(names, ["e", "e2"]);
+        assert_eq!(
+            side.primary_filter().map(|(f, _)| f.to_string()).as_deref(),
+            Some("e2")
+        );
+        assert!(side.smoothes());
+        let e = bare(&format!("{GOOD}{}", NODES.replace("\"e\"", "\"smoothed\"")));
+        assert!(e.contains("filter name `smoothed` is reserved"), "{e}");
         let e = bare(&format!(
             "{GOOD}{NODES}[[node]]\nname = \"r1\"\nkind = \"recorder\"\n\
              [[node]]\nname = \"r2\"\nkind = \"recorder\"\n"
@@ -984,11 +1096,23 @@ mod tests {
             assert!(e.contains(key), "{extra}: {e}");
         }
         let e = parse(
-            &(GOOD.to_string() + "[[node]]\nname = \"e9\"\nkind = \"ekf\"\noptional = true\n"),
+            &(GOOD.to_string()
+                + "[[node]]\nname = \"d\"\nkind = \"gap-detector\"\noptional = true\n"),
         )
         .unwrap_err()
         .to_string();
-        assert!(e.contains("only a recorder may be optional"), "{e}");
+        assert!(
+            e.contains("only a recorder or a filter may be optional"),
+            "{e}"
+        );
+        // A filter beside the primary may be optional; the primary ekf (the smoother's host)
+        // may not.
+        let beside = "[[node]]\nname = \"e9\"\nkind = \"ekf\"\noptional = true\n";
+        assert!(parse(&format!("{GOOD}[product]\nprimary = \"e\"\n{beside}")).is_ok());
+        let e = parse(&format!("{GOOD}[product]\nprimary = \"e9\"\n{beside}"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`e9` is the primary filter and hosts"), "{e}");
         let e = parse(&(GOOD.to_string() + "[[node]]\nname = \"a\\\"b\"\nkind = \"ekf\"\n"))
             .unwrap_err()
             .to_string();

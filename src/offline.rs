@@ -216,6 +216,40 @@ pub enum Source {
     /// Inside a starless interval whose splice failed its consistency check or did not run:
     /// the EKF row, flagged.
     Degraded,
+    /// An epoch the filter did not deliver a usable row for: the filter's last good estimate
+    /// held (attitude, rates and sigmas of that earlier epoch), flagged with why.
+    Lost(Loss),
+}
+
+/// Why a filter's row for an epoch is missing from its stream (a plug-in filter is untrusted
+/// input: `nodes::filter_intake`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Loss {
+    /// The filter sent a row for the epoch and it was rejected (not finite, not a unit
+    /// quaternion, a negative sigma).
+    Rejected,
+    /// The filter skipped the epoch: its next row was for a later one.
+    Missing,
+    /// The filter's stream ended before the epoch.
+    Ended,
+    /// The filter died (or hung and was stopped) before the epoch: its heartbeat stopped
+    /// without an end of its stream.
+    Failed,
+}
+
+impl Loss {
+    /// Every reason, in the order summaries list them.
+    pub const ALL: [Loss; 4] = [Loss::Rejected, Loss::Missing, Loss::Ended, Loss::Failed];
+
+    /// The reason's name in files (`degraded:<name>`) and summaries.
+    pub fn name(self) -> &'static str {
+        match self {
+            Loss::Rejected => "rejected",
+            Loss::Missing => "missing",
+            Loss::Ended => "ended",
+            Loss::Failed => "failed",
+        }
+    }
 }
 
 impl fmt::Display for Source {
@@ -226,6 +260,7 @@ impl fmt::Display for Source {
             Source::Smoothed => f.write_str("smoothed"),
             Source::Splice(m) => write!(f, "splice:{m}"),
             Source::Degraded => f.write_str("degraded"),
+            Source::Lost(why) => write!(f, "degraded:{}", why.name()),
         }
     }
 }

@@ -14,7 +14,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
-use padstream_messages::topics::{RunPrefix, Topic, run_config};
+use padstream_messages::topics::{FilterName, RunPrefix, Topic, run_config};
 use padstream_messages::wire;
 
 /// Fixed so that the two runs' products compare byte for byte.
@@ -131,7 +131,7 @@ fn strangers_on_a_runs_bus_are_named_rejected_dropped_and_change_nothing() {
         .create::<ipc::Service>()
         .unwrap();
     let gyro = open::<wire::GyroSample>(&node, &prefix, Topic::Gyro);
-    let estimates = open::<wire::AttitudeEstimate>(&node, &prefix, Topic::AttitudeEkf);
+    let estimates = open::<wire::AttitudeEstimate>(&node, &prefix, Topic::Filter(FilterName::EKF));
     // A subscriber that never takes anything: frozen, as if stopped with SIGSTOP.
     let frozen = estimates
         .subscriber_builder()

@@ -52,6 +52,11 @@ const GOALS: [(&str, f64); 3] = [
     ("rtw_starless_2000_hrg", 0.75),
 ];
 
+/// Launch files with a plug-in filter, or several filters: they run only through the
+/// processes (tests/plugin.rs runs plugin_template and side_by_side, tests/plugin_python.rs
+/// plugin_python); offline refuses them, saying why.
+const LAUNCHED_ONLY: [&str; 3] = ["plugin_python", "plugin_template", "side_by_side"];
+
 #[test]
 fn every_launch_file_runs_offline() {
     let tmp = tempfile::tempdir().unwrap();
@@ -61,6 +66,18 @@ fn every_launch_file_runs_offline() {
         .filter(|p| p.extension().is_some_and(|e| e == "toml"))
         .collect();
     files.sort();
+    for stem in LAUNCHED_ONLY {
+        let path = format!("launch/{stem}.toml");
+        let o = padstream(&["run", "--offline", &path, "--out", "/nonexistent/x"]);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{stem}");
+        assert!(e.contains("only in `padstream launch`"), "{stem}: {e}");
+    }
+    files.retain(|f| {
+        !LAUNCHED_ONLY
+            .iter()
+            .any(|s| f.ends_with(format!("{s}.toml")))
+    });
     let stems: Vec<String> = files
         .iter()
         .map(|f| f.file_stem().unwrap().to_str().unwrap().to_string())

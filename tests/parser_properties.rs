@@ -503,7 +503,7 @@ fn recording_bytes(n: usize, seed: u64) -> Vec<u8> {
         launch_path: "launch/x.toml".into(),
         launch_text: "name = \"x\"".into(),
         epoch: "2003-10-01T00:00:00".into(),
-        topics: recorded_topics(false)
+        topics: recorded_topics(false, true, &[padstream_messages::topics::FilterName::EKF])
             .into_iter()
             .map(|(t, n)| (t.suffix().to_string(), n.to_string()))
             .collect(),

@@ -6,7 +6,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{launched, offline, summary, wait_for_rows};
+use common::{data_lines, launched, offline, summary, wait_for_rows};
 
 /// padstream's own filter binary, beside the `padstream` binary: a program that follows the
 /// plug-in contract (messages/README.md) to the letter, so the run must equal the built-in one.
@@ -37,8 +37,34 @@ fn plugin_launch_with(dir: &Path, node: &str, source: &str) -> PathBuf {
     path
 }
 
+/// A plug-in's product is its own rows, spliced: every row of `run`'s product the splice did
+/// not replace is its quicklook row at that epoch (source `ekf`), every spliced one is the
+/// built-in run's (`builtin`: the same batch node on the same data). Returns the spliced rows.
+fn assert_spliced_filter_rows(run: &Path, builtin: &Path) -> usize {
+    let product = data_lines(&run.join("product.csv"));
+    let quicklook = data_lines(&run.join("quicklook.csv"));
+    let reference = data_lines(&builtin.join("product.csv"));
+    assert_eq!(product.len(), quicklook.len());
+    assert_eq!(product.len(), reference.len());
+    // The columns before `source,flags`, and the source.
+    let fields = |l: &str| l.rsplitn(3, ',').nth(2).unwrap_or_default().to_string();
+    let source = |l: &str| l.rsplit(',').nth(1).unwrap_or_default().to_string();
+    let mut spliced = 0;
+    for ((p, q), r) in product.iter().zip(&quicklook).zip(&reference).skip(1) {
+        if source(p).starts_with("splice:") {
+            assert_eq!(p, r, "a spliced row differs from the built-in run's");
+            spliced += 1;
+        } else {
+            assert_eq!(source(p), "ekf", "{p}");
+            assert_eq!(fields(p), fields(q), "a product row is not the filter's");
+        }
+    }
+    spliced
+}
+
 /// The filter as an external program, named by a path relative to the launch file: the
-/// product, the quicklook and the node's counters are the built-in run's.
+/// quicklook and the node's counters are the built-in run's, the product is its rows spliced
+/// as the built-in run splices.
 #[test]
 fn an_external_filter_runs_in_place_of_the_ekf() {
     let tmp = tempfile::tempdir().unwrap();
@@ -55,11 +81,13 @@ fn an_external_filter_runs_in_place_of_the_ekf() {
         &tmp.path().join("builtin"),
     );
     let run = tmp.path().join("run");
-    let product = launched(&launch, &run, "max");
-    assert!(product == reference, "the plug-in run's product differs");
+    launched(&launch, &run, "max");
+    assert!(!reference.is_empty());
+    assert!(assert_spliced_filter_rows(&run, &tmp.path().join("builtin")) > 0);
+    // The rows; the header names the filter (`external filter `mine``).
     assert!(
-        std::fs::read(run.join("quicklook.csv")).unwrap()
-            == std::fs::read(tmp.path().join("builtin/quicklook.csv")).unwrap()
+        data_lines(&run.join("quicklook.csv"))
+            == data_lines(&tmp.path().join("builtin/quicklook.csv"))
     );
     let s = summary(&run);
     let mine = &s["nodes"]["mine"];
@@ -82,7 +110,7 @@ fn a_bad_external_node_is_refused_at_once() {
         (
             "[[node]]\nname = \"mine\"\nkind = \"external\"\nrole = \"filter\"\n\
              command = [\"no-such-filter-on-the-path\"]\n",
-            "`no-such-filter-on-the-path` is not on the PATH",
+            "`no-such-filter-on-the-path` is neither beside padstream nor on the PATH",
         ),
         (
             "[[node]]\nname = \"mine\"\nkind = \"external\"\ncommand = [\"x\"]\n",
@@ -113,7 +141,7 @@ fn a_killed_external_filter_is_recovered_like_the_ekf() {
          command = [\"./bin/killed-filter\"]\nrestart = \"on-failure\"\nrestart_delay = 0.5\n",
         "duration = 1200.0\n",
     );
-    let reference = offline(&launch, &tmp.path().join("offline"));
+    let reference = launched(&launch, &tmp.path().join("fault-free"), "max");
     let run = tmp.path().join("run");
     // 40× real time: 30 s of wall time, and the kill lands once quicklook rows exist.
     let launcher = std::process::Command::new(env!("CARGO_BIN_EXE_padstream"))
@@ -149,4 +177,231 @@ fn a_killed_external_filter_is_recovered_like_the_ekf() {
     let restarts = s["supervision"]["restarts"].as_array().unwrap();
     assert_eq!(restarts.len(), 1, "{s}");
     assert_eq!(restarts[0]["node"], "mine", "{s}");
+}
+
+/// The faulty filter (services/faulty-filter: padstream's EKF breaking the contract where
+/// told), as a node of a launch file.
+fn faulty_node(name: &str, faults: &[&str], extra: &str) -> String {
+    let faults: Vec<String> = faults
+        .iter()
+        .map(|f| format!("\"--fault\", \"{f}\""))
+        .collect();
+    format!(
+        "[[node]]\nname = \"{name}\"\nkind = \"external\"\nrole = \"filter\"\n\
+         command = [\"padstream-faulty-filter\", {}]\n{extra}",
+        faults.join(", ")
+    )
+}
+
+/// The `source` column of every data row of a product-format file, by epoch index.
+fn sources(path: &Path) -> Vec<String> {
+    data_lines(path)
+        .iter()
+        .skip(1)
+        .map(|l| l.rsplit(',').nth(1).unwrap_or_default().to_string())
+        .collect()
+}
+
+/// The plug-in template (launch/plugin_template.toml) keeps the contract: one accepted row
+/// per gyro epoch, nothing rejected or lost, and its product is its rows spliced.
+#[test]
+fn the_template_plugin_keeps_the_contract() {
+    let tmp = tempfile::tempdir().unwrap();
+    offline(
+        Path::new("launch/default.toml"),
+        &tmp.path().join("builtin"),
+    );
+    let run = tmp.path().join("run");
+    launched(Path::new("launch/plugin_template.toml"), &run, "max");
+    let s = summary(&run);
+    let n = s["gyro_samples"].as_u64().unwrap();
+    let t = &s["filters"]["template"];
+    assert_eq!(
+        (t["kind"].as_str(), t["primary"].as_bool()),
+        (Some("external"), Some(true))
+    );
+    assert_eq!(
+        (t["rows"].as_u64(), t["accepted"].as_u64()),
+        (Some(n), Some(n)),
+        "{t}"
+    );
+    assert_eq!(t["rejected"], serde_json::json!({}), "{t}");
+    assert!(
+        t["lost"].as_object().unwrap().values().all(|v| v == 0),
+        "{t}"
+    );
+    assert_eq!(s["nodes"]["template"]["published"], n, "{}", s["nodes"]);
+    assert!(assert_spliced_filter_rows(&run, &tmp.path().join("builtin")) > 0);
+    // The placeholder resets to every star attitude and propagates between frames: its
+    // product is the star tracker's noise outside the gap (measured 2.01 arcsec pointing over
+    // the run) and the splice inside. 2.5 arcsec is that + 25 %; a propagation off by a sign
+    // or a frame would be hundreds.
+    let pointing = s["metrics"]["whole"]["pointing_arcsec"].as_f64().unwrap();
+    assert!(
+        pointing < 2.5,
+        "template product pointing {pointing} arcsec"
+    );
+}
+
+/// Three filters on one stream (launch/side_by_side.toml): the products are the primary's,
+/// as if it ran alone; every other filter's quicklook is what it makes alone; the summary has
+/// each one's figures.
+#[test]
+fn filters_run_side_by_side() {
+    let tmp = tempfile::tempdir().unwrap();
+    let alone = tmp.path().join("alone");
+    offline(Path::new("launch/default.toml"), &alone);
+    let six = tmp.path().join("default6.toml");
+    let text = std::fs::read_to_string("launch/default.toml")
+        .unwrap()
+        .replace("states = 15", "states = 6")
+        .replace(
+            "\"scenarios/",
+            &format!(
+                "\"{}/",
+                std::path::absolute("launch/scenarios").unwrap().display()
+            ),
+        );
+    std::fs::write(&six, text).unwrap();
+    let alone6 = tmp.path().join("alone6");
+    offline(&six, &alone6);
+    let run = tmp.path().join("run");
+    launched(Path::new("launch/side_by_side.toml"), &run, "max");
+    for file in ["product.csv", "quicklook.csv"] {
+        assert!(
+            data_lines(&run.join(file)) == data_lines(&alone.join(file)),
+            "{file}"
+        );
+    }
+    assert!(
+        data_lines(&run.join("quicklook-ekf6.csv")) == data_lines(&alone6.join("quicklook.csv")),
+        "the EKF6 beside the EKF15 is not the EKF6 alone"
+    );
+    let s = summary(&run);
+    assert_eq!(s["primary"], "ekf");
+    let f = s["filters"].as_object().unwrap();
+    let names: Vec<&str> = f.keys().map(String::as_str).collect();
+    assert_eq!(names, ["ekf", "ekf6", "template"]);
+    assert_eq!(f["ekf"]["metrics"], s["quicklook"]["metrics"]);
+    assert_eq!(
+        f["ekf6"]["metrics"],
+        summary(&alone6)["quicklook"]["metrics"]
+    );
+    assert_eq!(f["template"]["primary"], false);
+    let n = s["gyro_samples"].as_u64().unwrap();
+    assert_eq!(sources(&run.join("quicklook-template.csv")).len() as u64, n);
+}
+
+/// A primary plug-in that breaks every rule once: each bad row is rejected and counted by
+/// reason, each epoch it failed becomes a `degraded:<why>` row of the quicklook and of the
+/// product, and every epoch still has exactly one row.
+#[test]
+fn a_misbehaving_plugin_is_caught_row_by_row() {
+    let tmp = tempfile::tempdir().unwrap();
+    let faults = [
+        "nan@1000",
+        "unnormalized@1100",
+        "duplicate@1200",
+        "backward@1300",
+        "skip@1400",
+        "offgrid@1500",
+        "stop@5000",
+    ];
+    let launch = plugin_launch(
+        tmp.path(),
+        &faulty_node("faulty", &faults, "restart = \"never\"\n"),
+    );
+    let run = tmp.path().join("run");
+    // The run completes and says it lost messages (exit status 1): loss is explicit.
+    let o = common::launch_output(&launch, &run, &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("5 message(s) were dropped or rejected"),
+        "{stderr}"
+    );
+    let s = summary(&run);
+    assert_eq!(s["complete"], true);
+    let n = s["gyro_samples"].as_u64().unwrap() as usize;
+    let f = &s["filters"]["faulty"];
+    let want_rejected = serde_json::json!({
+        "not_finite": 1, "not_unit_quaternion": 1, "duplicate": 1, "backward": 1,
+        "not_a_gyro_epoch": 1,
+    });
+    assert_eq!(f["rejected"], want_rejected, "{f}");
+    // 10 Hz epochs from 0 s: index = 10 × seconds. The stream stops at 5000 s.
+    let ended = n - 50_000;
+    assert_eq!(
+        f["lost"],
+        serde_json::json!({"rejected": 2, "missing": 2, "ended": ended, "failed": 0}),
+        "{f}"
+    );
+    for file in ["quicklook.csv", "product.csv"] {
+        let src = sources(&run.join(file));
+        assert_eq!(src.len(), n, "{file}: one row per epoch");
+        for (k, why) in [
+            (10_000, "degraded:rejected"),
+            (11_000, "degraded:rejected"),
+            (14_000, "degraded:missing"),
+            (15_000, "degraded:missing"),
+            (50_000, "degraded:ended"),
+            (n - 1, "degraded:ended"),
+        ] {
+            assert_eq!(src[k], why, "{file}: epoch {k}");
+        }
+        for k in [
+            9_999, 10_001, 12_000, 12_001, 13_000, 13_001, 14_001, 15_001, 49_999,
+        ] {
+            assert!(
+                !src[k].starts_with("degraded"),
+                "{file}: epoch {k}: {}",
+                src[k]
+            );
+        }
+    }
+    // A flagged row holds the last good estimate: the attitude of the epoch before.
+    let q = data_lines(&run.join("quicklook.csv"));
+    let attitude = |l: &str| l.split(',').skip(1).take(4).collect::<Vec<_>>().join(",");
+    assert_eq!(attitude(&q[1 + 14_000]), attitude(&q[1 + 13_999]));
+    assert_eq!(s["nodes"]["product"]["rejected"], 5, "{}", s["nodes"]);
+}
+
+/// An optional filter beside the primary that crashes: the launcher lets it go, the run
+/// completes with the primary's products untouched, and the crashed filter's epochs left are
+/// `degraded:failed` in its quicklook, counted in the summary.
+#[test]
+fn a_crashed_optional_filter_is_let_go_and_its_epochs_flagged() {
+    let tmp = tempfile::tempdir().unwrap();
+    let alone = tmp.path().join("alone");
+    offline(Path::new("launch/default.toml"), &alone);
+    let node = faulty_node("faulty", &["crash@3000"], "optional = true\n");
+    let scenarios = std::path::absolute("launch/scenarios").unwrap();
+    let text = std::fs::read_to_string("launch/default.toml")
+        .unwrap()
+        .replace("\"scenarios/", &format!("\"{}/", scenarios.display()))
+        .replace("[gaps]", "[product]\nprimary = \"ekf\"\n\n[gaps]")
+        + "\n"
+        + &node;
+    let launch = tmp.path().join("side.toml");
+    std::fs::write(&launch, text).unwrap();
+    let run = tmp.path().join("run");
+    launched(&launch, &run, "max");
+    assert!(data_lines(&run.join("product.csv")) == data_lines(&alone.join("product.csv")));
+    let s = summary(&run);
+    let n = s["gyro_samples"].as_u64().unwrap() as usize;
+    assert_eq!(
+        s["filters"]["faulty"]["lost"]["failed"],
+        n - 30_000,
+        "{}",
+        s["filters"]
+    );
+    assert_eq!(
+        s["supervision"]["lost_optional_nodes"][0]["node"], "faulty",
+        "{}",
+        s["supervision"]
+    );
+    let src = sources(&run.join("quicklook-faulty.csv"));
+    assert_eq!(src.len(), n);
+    assert!(src[..30_000].iter().all(|s| s == "ekf" || s == "starless"));
+    assert!(src[30_000..].iter().all(|s| s == "degraded:failed"));
 }

@@ -13,8 +13,9 @@ pub enum Topic {
     Gyro,
     /// [`crate::wire::StarFrame`]s from a star-tracker replay.
     Star,
-    /// [`crate::wire::AttitudeEstimate`]s of the filter node (or a plug-in filter).
-    AttitudeEkf,
+    /// [`crate::wire::AttitudeEstimate`]s of the filter node of this name (padstream's `ekf`
+    /// or a plug-in): `attitude/<name>`.
+    Filter(FilterName),
     /// [`crate::wire::AttitudeEstimate`]s of the filter node's windowed smoother: one per gyro
     /// epoch, a fixed lag of mission time behind the filter's (the definitive product's rows).
     AttitudeSmoothed,
@@ -39,8 +40,8 @@ pub enum Stream {
     Gyro,
     /// The star stream.
     Star,
-    /// The filter's estimates.
-    AttitudeEkf,
+    /// The estimates of the filter of this name.
+    Filter(FilterName),
     /// The smoother's estimates.
     AttitudeSmoothed,
     /// The gap detector's events (its watermark: no gap not yet announced starts before it).
@@ -51,29 +52,110 @@ pub enum Stream {
 
 impl Topic {
     /// The topic's part of the service name.
-    pub fn suffix(self) -> &'static str {
+    pub fn suffix(self) -> String {
+        let stream = |s: Stream| match s {
+            Stream::Gyro => "gyro".to_string(),
+            Stream::Star => "star".to_string(),
+            Stream::Filter(name) => format!("attitude/{}", name.as_str()),
+            Stream::AttitudeSmoothed => "attitude/smoothed".to_string(),
+            Stream::Gap => "gap".to_string(),
+            Stream::Splice => "attitude/splice".to_string(),
+        };
         match self {
-            Topic::Gyro => "gyro",
-            Topic::Star => "star",
-            Topic::AttitudeEkf => "attitude/ekf",
-            Topic::AttitudeSmoothed => "attitude/smoothed",
-            Topic::AttitudeSplice => "attitude/splice",
-            Topic::Gap => "gap",
-            Topic::Splice => "splice",
-            Topic::Health => "health",
-            Topic::End(Stream::Gyro) => "gyro/end",
-            Topic::End(Stream::Star) => "star/end",
-            Topic::End(Stream::AttitudeEkf) => "attitude/ekf/end",
-            Topic::End(Stream::AttitudeSmoothed) => "attitude/smoothed/end",
-            Topic::End(Stream::Gap) => "gap/end",
-            Topic::End(Stream::Splice) => "attitude/splice/end",
-            Topic::Watermark(Stream::Gyro) => "gyro/watermark",
-            Topic::Watermark(Stream::Star) => "star/watermark",
-            Topic::Watermark(Stream::AttitudeEkf) => "attitude/ekf/watermark",
-            Topic::Watermark(Stream::AttitudeSmoothed) => "attitude/smoothed/watermark",
-            Topic::Watermark(Stream::Gap) => "gap/watermark",
-            Topic::Watermark(Stream::Splice) => "attitude/splice/watermark",
+            Topic::Gyro => stream(Stream::Gyro),
+            Topic::Star => stream(Stream::Star),
+            Topic::Filter(name) => stream(Stream::Filter(name)),
+            Topic::AttitudeSmoothed => stream(Stream::AttitudeSmoothed),
+            Topic::AttitudeSplice => stream(Stream::Splice),
+            Topic::Gap => stream(Stream::Gap),
+            Topic::Splice => "splice".to_string(),
+            Topic::Health => "health".to_string(),
+            Topic::End(s) => format!("{}/end", stream(s)),
+            Topic::Watermark(s) => format!("{}/watermark", stream(s)),
         }
+    }
+}
+
+/// Longest filter name (a launch file's node names are at most this long too).
+pub const MAX_FILTER_NAME_LEN: usize = 32;
+
+/// Names a filter may not have: their services are other streams' (`attitude/smoothed`,
+/// `attitude/splice`).
+pub const RESERVED_FILTER_NAMES: [&str; 2] = ["smoothed", "splice"];
+
+/// The name of a filter node — its launch file node name — which names its output services
+/// `attitude/<name>`: 1 to [`MAX_FILTER_NAME_LEN`] characters of `A–Z a–z 0–9 - _ .`, not one
+/// of [`RESERVED_FILTER_NAMES`]. Fixed-size so that [`Topic`] stays `Copy`.
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+pub struct FilterName {
+    bytes: [u8; MAX_FILTER_NAME_LEN],
+    len: u8,
+}
+
+/// Why a filter name is not usable.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("filter name `{name}` {reason}")]
+pub struct FilterNameError {
+    /// The name, as given.
+    pub name: String,
+    /// What is wrong with it.
+    pub reason: &'static str,
+}
+
+impl FilterName {
+    /// The name of padstream's own filter node in every shipped launch file.
+    pub const EKF: FilterName = FilterName::known(b"ekf");
+
+    const fn known(name: &[u8]) -> FilterName {
+        let mut bytes = [0u8; MAX_FILTER_NAME_LEN];
+        let mut i = 0;
+        while i < name.len() {
+            bytes[i] = name[i];
+            i += 1;
+        }
+        FilterName {
+            bytes,
+            len: name.len() as u8,
+        }
+    }
+
+    /// Checks `name`.
+    pub fn new(name: &str) -> Result<FilterName, FilterNameError> {
+        let bad = |reason| FilterNameError {
+            name: name.to_string(),
+            reason,
+        };
+        if name.is_empty() || name.len() > MAX_FILTER_NAME_LEN {
+            return Err(bad("must have 1 to 32 characters"));
+        }
+        let plain = |b: u8| b.is_ascii_alphanumeric() || b"-_.".contains(&b);
+        if !name.bytes().all(plain) {
+            return Err(bad("may only have the characters A-Z a-z 0-9 - _ ."));
+        }
+        if RESERVED_FILTER_NAMES.contains(&name) {
+            return Err(bad(
+                "is reserved (attitude/smoothed and attitude/splice are other streams)",
+            ));
+        }
+        Ok(FilterName::known(name.as_bytes()))
+    }
+
+    /// The name.
+    pub fn as_str(&self) -> &str {
+        // Only ever built from a checked ASCII `&str`.
+        std::str::from_utf8(&self.bytes[..self.len as usize]).unwrap_or_default()
+    }
+}
+
+impl fmt::Debug for FilterName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "FilterName({:?})", self.as_str())
+    }
+}
+
+impl fmt::Display for FilterName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
     }
 }
 
@@ -363,9 +445,23 @@ mod tests {
         let p = RunPrefix::new("run-42_a").unwrap();
         assert_eq!(p.service(Topic::Gyro), "run-42_a/gyro");
         assert_eq!(
-            p.service(Topic::End(Stream::AttitudeEkf)),
+            p.service(Topic::End(Stream::Filter(FilterName::EKF))),
             "run-42_a/attitude/ekf/end"
         );
+        let mine = FilterName::new("My-filter.2").unwrap();
+        assert_eq!(
+            p.service(Topic::Filter(mine)),
+            "run-42_a/attitude/My-filter.2"
+        );
+        assert_eq!(mine.as_str(), "My-filter.2");
+        assert_eq!(
+            p.service(Topic::Watermark(Stream::AttitudeSmoothed)),
+            "run-42_a/attitude/smoothed/watermark"
+        );
+        for bad in ["", "smoothed", "splice", "a/b", &"x".repeat(33)] {
+            assert!(FilterName::new(bad).is_err(), "{bad:?}");
+        }
+        assert!(FilterName::new(&"x".repeat(32)).is_ok());
         assert!(matches!(RunPrefix::new(""), Err(PrefixError::Length(_))));
         assert!(matches!(
             RunPrefix::new("Run/1"),

@@ -73,6 +73,11 @@ fn describe(source: &Source) -> String {
              not arrive"
                 .to_string()
         }
+        Source::Lost(why) => format!(
+            "source = degraded:{}: epochs the filter did not deliver a usable row for; its last \
+             good estimate, held",
+            why.name()
+        ),
     }
 }
 

@@ -9,7 +9,7 @@ use padstream_messages::{GyroStatus, StarStatus};
 use crate::attitude::{Quat, from_wire, to_wire};
 use crate::estimators::{CalibrationEstimate, Estimate};
 use crate::formats::record_errors::{BadKind, ReadError};
-use crate::offline::{Method, ProductRow, Source};
+use crate::offline::{Loss, Method, ProductRow, Source};
 use crate::telemetry::{
     GyroSample, StarFrame, StarMeasurement, StarReading, StarlessInterval, TruthSample,
 };
@@ -515,6 +515,21 @@ impl CsvRecord for ProductRow {
             "starless" => Source::Starless,
             "smoothed" => Source::Smoothed,
             "degraded" => Source::Degraded,
+            other if other.starts_with("degraded:") => {
+                match Loss::ALL
+                    .into_iter()
+                    .find(|l| other.strip_prefix("degraded:") == Some(l.name()))
+                {
+                    Some(l) => Source::Lost(l),
+                    None => {
+                        return Err(field_err(
+                            20,
+                            BadKind::Status,
+                            format!("unknown source `{other}`"),
+                        ));
+                    }
+                }
+            }
             other => match other.strip_prefix("splice:") {
                 Some(m) => Source::Splice(
                     m.parse::<Method>()

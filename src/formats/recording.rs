@@ -24,7 +24,7 @@ use std::fs::File;
 use std::io::{self, BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
-use padstream_messages::topics::{Stream, Topic};
+use padstream_messages::topics::{FilterName, Stream, Topic};
 use padstream_messages::wire::{self, type_name};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -150,9 +150,14 @@ impl Message {
     }
 }
 
-/// The topics a recorder subscribes to, with the message type of each. The splice topics are
-/// recorded only in runs that splice.
-pub fn recorded_topics(splices: bool) -> Vec<(Topic, &'static str)> {
+/// The topics a recorder subscribes to, with the message type of each: the sensor streams,
+/// every filter's (`filters`), the smoother's in runs with one (`smoothed`), the splice topics
+/// in runs that splice.
+pub fn recorded_topics(
+    splices: bool,
+    smoothed: bool,
+    filters: &[FilterName],
+) -> Vec<(Topic, &'static str)> {
     let mut t = vec![
         (Topic::Gyro, type_name::<wire::GyroSample>()),
         (Topic::End(Stream::Gyro), type_name::<wire::EndOfStream>()),
@@ -162,20 +167,28 @@ pub fn recorded_topics(splices: bool) -> Vec<(Topic, &'static str)> {
             type_name::<wire::Watermark>(),
         ),
         (Topic::End(Stream::Star), type_name::<wire::EndOfStream>()),
-        (Topic::AttitudeEkf, type_name::<wire::AttitudeEstimate>()),
-        (
-            Topic::End(Stream::AttitudeEkf),
-            type_name::<wire::EndOfStream>(),
-        ),
-        (
-            Topic::AttitudeSmoothed,
-            type_name::<wire::AttitudeEstimate>(),
-        ),
-        (
-            Topic::End(Stream::AttitudeSmoothed),
-            type_name::<wire::EndOfStream>(),
-        ),
     ];
+    for f in filters {
+        t.extend([
+            (Topic::Filter(*f), type_name::<wire::AttitudeEstimate>()),
+            (
+                Topic::End(Stream::Filter(*f)),
+                type_name::<wire::EndOfStream>(),
+            ),
+        ]);
+    }
+    if smoothed {
+        t.extend([
+            (
+                Topic::AttitudeSmoothed,
+                type_name::<wire::AttitudeEstimate>(),
+            ),
+            (
+                Topic::End(Stream::AttitudeSmoothed),
+                type_name::<wire::EndOfStream>(),
+            ),
+        ]);
+    }
     if splices {
         t.extend([
             (Topic::Gap, type_name::<wire::GapEvent>()),
@@ -446,7 +459,14 @@ fn read_header<R: Read>(r: R, file: &Path) -> Result<(Header, EntryReader<R>), R
         return Err(e.corrupt("the file ends before its header: the recording was cut off"));
     }
     let header: Header = e.decode()?;
-    let current: Vec<(String, &str)> = recorded_topics(true)
+    // A filter's topics carry its name: those the recording has are this build's too.
+    let filters: Vec<FilterName> = header
+        .topics
+        .iter()
+        .filter_map(|(t, _)| t.strip_prefix("attitude/"))
+        .filter_map(|name| FilterName::new(name).ok())
+        .collect();
+    let current: Vec<(String, &str)> = recorded_topics(true, true, &filters)
         .into_iter()
         .map(|(t, n)| (t.suffix().to_string(), n))
         .collect();
@@ -572,7 +592,7 @@ impl Recording {
     /// The index of `topic` in this recording, if it was recorded.
     pub fn topic_index(&self, topic: Topic) -> Option<usize> {
         let suffix = topic.suffix();
-        self.header.topics.iter().position(|(t, _)| t == suffix)
+        self.header.topics.iter().position(|(t, _)| *t == suffix)
     }
 
     /// The messages of `topic` picked by `pick`, in the order recorded.
@@ -628,7 +648,7 @@ mod tests {
             launch_path: "launch/x.toml".into(),
             launch_text: "name = \"x\"".into(),
             epoch: "2003-10-01T00:00:00".into(),
-            topics: recorded_topics(true)
+            topics: recorded_topics(true, true, &[FilterName::EKF])
                 .into_iter()
                 .map(|(t, n)| (t.suffix().to_string(), n.to_string()))
                 .collect(),
@@ -650,7 +670,7 @@ mod tests {
             ..Default::default()
         };
         let index = |topic: Topic| {
-            recorded_topics(true)
+            recorded_topics(true, true, &[FilterName::EKF])
                 .iter()
                 .position(|(t, _)| *t == topic)
                 .unwrap()

@@ -50,7 +50,7 @@ impl DefinitiveSmoother {
     /// releasing each row at least `lag_s` s of mission time after it in blocks of `step_s`.
     pub fn new(states: u8, tuning: FilterTuning, lag_s: f64, step_s: f64) -> Self {
         let window: Box<dyn Window> = if states == 6 {
-            Box::new(WindowedSmoother::<C6, 9>::new(tuning, lag_s, step_s))
+            Box::new(WindowedSmoother::<C6, 6>::new(tuning, lag_s, step_s))
         } else {
             Box::new(WindowedSmoother::<C15, 15>::new(tuning, lag_s, step_s))
         };

@@ -9,6 +9,8 @@
 //!   `padstream-messages`.
 //! - [`filter_node`]: validation, the star-watermark merge and the EKF of the filter node.
 //! - [`definitive`]: the filter node's windowed smoother, the definitive product's rows.
+//! - [`filter_intake`]: a filter's stream checked by the product node (a plug-in is untrusted):
+//!   rejects counted by reason, epochs it did not deliver kept as flagged rows.
 //! - [`quicklook`]: the filter's rows as the quicklook writes them, starless ones flagged.
 //! - [`gap_detector`]: starless intervals found from the star stream as it arrives.
 //! - [`splice_engine`]: the batch node's bounded buffers and splices on request.
@@ -23,6 +25,7 @@
 //!   stalled, since when, why.
 
 pub mod definitive;
+pub mod filter_intake;
 pub mod filter_node;
 pub mod gap_detector;
 pub mod latency;

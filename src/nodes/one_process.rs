@@ -17,18 +17,19 @@ use crate::formats::recording::Recording;
 use crate::formats::sensor_input::gyro_epoch;
 use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry_files};
 use crate::formats::validation::{FilesOwned, InputOptions, InputReport};
-use crate::launch::{Launch, ProductConfig, Source};
+use crate::launch::{Launch, NodeKind, ProductConfig, Source};
 use crate::nodes::definitive::DefinitiveSmoother;
+use crate::nodes::filter_intake::FilterIntake;
 use crate::nodes::filter_node::{Counters, FilterNode};
 use crate::nodes::gap_detector::GapDetector;
 use crate::nodes::message_conversions::splice_to_chunks;
 use crate::nodes::message_conversions::{
-    gyro_from_wire, gyro_to_wire, star_from_wire, star_to_wire,
+    estimate_to_wire, gyro_from_wire, gyro_to_wire, star_from_wire, star_to_wire,
 };
 use crate::nodes::product_assembly::{GapSummary, ProductAssembler, SegmentBuilder};
 use crate::nodes::product_files::ProductFiles;
 use crate::nodes::quicklook::Quicklook;
-use crate::nodes::run_summary::{GapBounds, SourceFacts, SummaryBuilder};
+use crate::nodes::run_summary::{GapBounds, SourceFacts, SummaryBuilder, filter_report};
 use crate::nodes::splice_engine::{Served, SpliceEngine};
 use crate::offline::GapSettings;
 use crate::offline::{DetectedGap, SpliceSettings};
@@ -59,6 +60,10 @@ pub enum RunError {
     /// The filter failed.
     #[error("filter: {0}")]
     Estimate(#[from] EstimateError),
+    /// The launch file's filters cannot run in one process: a plug-in is another program,
+    /// and only one filter runs offline.
+    #[error("{0}")]
+    NotOffline(String),
     /// The summary could not be written.
     #[error("{path}: {source}")]
     Summary {
@@ -420,7 +425,16 @@ pub fn write_summary(
     for row in quicklook {
         quick.on_row(row, &row.estimate, &[]);
     }
-    let summary = builder.finish(
+    // The filter's stream through the product node's checks: the same accounting.
+    let mut intake = FilterIntake::new(builder.epochs());
+    let mut settled = Vec::new();
+    for (seq, e) in ekf.iter().enumerate() {
+        let m = estimate_to_wire(e, seq as u64, 0, &nalgebra::Vector3::zeros());
+        // The filter's own rows are valid; a reject would be counted in the summary.
+        let _ = intake.on_message(&m, &mut settled);
+    }
+    intake.on_end(&mut settled);
+    let mut summary = builder.finish(
         launch,
         tuning,
         gaps,
@@ -428,6 +442,10 @@ pub fn write_summary(
         counts.supervision.clone(),
         &quick,
     );
+    if let Some((name, _)) = launch.primary_filter() {
+        summary["filters"] = json!({ name.as_str(): filter_report(&quick, &intake, "ekf", true) });
+        summary["primary"] = name.as_str().into();
+    }
     crate::nodes::run_outputs::commit(out, &summary).map_err(|e| match e {
         crate::nodes::run_outputs::OutputError::Io { path, source } => {
             RunError::Summary { path, source }
@@ -544,6 +562,18 @@ pub fn quicklook_rows(estimates: &[Estimate], c: &crate::launch::SpliceConfig) -
 /// Runs `launch` in one process, writing the product and the summary to `out` (default: the
 /// launch file's `out`).
 pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, RunError> {
+    let filters = launch.filters();
+    if let Some((name, _)) = filters.iter().find(|(_, n)| n.kind != NodeKind::Ekf) {
+        return Err(RunError::NotOffline(format!(
+            "filter `{name}` is an external program: it runs only in `padstream launch`"
+        )));
+    }
+    if filters.len() > 1 {
+        return Err(RunError::NotOffline(format!(
+            "{} filters side by side run only in `padstream launch`",
+            filters.len()
+        )));
+    }
     let out = out.map_or_else(|| launch.out.clone(), Path::to_path_buf);
     let tuning = launch_tuning(launch)?;
     let (data, epoch, inputs) = load_source_reported(launch)?;

@@ -191,7 +191,7 @@ pub type GapBounds = (u64, MissionTime, Option<MissionTime>);
 #[derive(Debug, Clone)]
 pub struct ProductAssembler {
     base: Source,
-    held: VecDeque<Estimate>,
+    held: VecDeque<(Estimate, Source)>,
     release: Option<MissionTime>,
     release_all: bool,
     gaps: Vec<GapState>,
@@ -224,8 +224,17 @@ impl ProductAssembler {
     /// The next estimate to place (time order): the filter's, or the smoother's of the
     /// definitive product.
     pub fn on_estimate(&mut self, e: Estimate) {
-        self.on_filter_time(e.time);
-        self.held.push_back(e);
+        self.on_row(ProductRow {
+            estimate: e,
+            source: self.base,
+        });
+    }
+
+    /// [`Self::on_estimate`] with the row's own source outside the gaps (a filter's epoch it
+    /// did not deliver, [`Source::Lost`]).
+    pub fn on_row(&mut self, row: ProductRow) {
+        self.on_filter_time(row.estimate.time);
+        self.held.push_back((row.estimate, row.source));
     }
 
     /// The filter's latest epoch, where the rows placed lag behind it (the definitive
@@ -354,7 +363,7 @@ impl ProductAssembler {
                 g.timed_out = true;
             }
         }
-        while let Some(e) = self.held.front().copied() {
+        while let Some((e, source)) = self.held.front().copied() {
             let t = e.time;
             if !self.release_all && self.release.is_none_or(|r| t > r) {
                 break;
@@ -364,7 +373,7 @@ impl ProductAssembler {
             }
             let mut row = ProductRow {
                 estimate: e,
-                source: self.base,
+                source,
             };
             let mut owner = None;
             for (k, g) in self.gaps.iter().enumerate() {

@@ -12,7 +12,7 @@ use crate::formats::csv::{CsvWriter, FileMeta};
 use crate::formats::telemetry_dir::WriteError;
 use crate::launch::Launch;
 use crate::nodes::run_outputs::{
-    AEM_FILE, PRODUCT_FILE, QUICKLOOK_AEM_FILE, QUICKLOOK_FILE, partial,
+    AEM_FILE, PRODUCT_FILE, QUICKLOOK_AEM_FILE, QUICKLOOK_FILE, filter_quicklook_files, partial,
 };
 use crate::offline::ProductRow;
 use crate::time::calendar::{TimeSystem, parse_iso};
@@ -58,25 +58,48 @@ impl ProductFiles {
         Self::create_as(out, launch, epoch, true)
     }
 
+    /// Creates `quicklook-<filter>.csv.partial` and `.aem.partial` in `out`: the rows of a
+    /// filter that runs beside the primary one.
+    pub fn create_filter_quicklook(
+        out: &Path,
+        launch: &Launch,
+        epoch: &str,
+        filter: &str,
+    ) -> Result<ProductFiles, WriteError> {
+        let (csv, aem) = filter_quicklook_files(filter);
+        let meta = filter_quicklook_meta(launch, epoch, filter);
+        Self::create_named(out, launch, epoch, meta, (&csv, &aem))
+    }
+
     fn create_as(
         out: &Path,
         launch: &Launch,
         epoch: &str,
         quicklook: bool,
     ) -> Result<ProductFiles, WriteError> {
-        std::fs::create_dir_all(out).map_err(io_at(out))?;
-        let (csv_name, aem_name) = if quicklook {
+        let names = if quicklook {
             (QUICKLOOK_FILE, QUICKLOOK_AEM_FILE)
         } else {
             (PRODUCT_FILE, AEM_FILE)
         };
-        let csv_path = partial(out, csv_name);
-        let aem_path = partial(out, aem_name);
         let meta = if quicklook {
             quicklook_meta(launch, epoch)
         } else {
             product_meta(launch, epoch)
         };
+        Self::create_named(out, launch, epoch, meta, names)
+    }
+
+    fn create_named(
+        out: &Path,
+        launch: &Launch,
+        epoch: &str,
+        meta: FileMeta,
+        (csv_name, aem_name): (&str, &str),
+    ) -> Result<ProductFiles, WriteError> {
+        std::fs::create_dir_all(out).map_err(io_at(out))?;
+        let csv_path = partial(out, csv_name);
+        let aem_path = partial(out, aem_name);
         let csv =
             CsvWriter::new::<ProductRow>(create(&csv_path)?, &meta).map_err(io_at(&csv_path))?;
         let epoch_tai = parse_iso(epoch, TimeSystem::Tai).map_err(|e| WriteError::Io {
@@ -136,27 +159,44 @@ pub fn product_meta(launch: &Launch, epoch: &str) -> FileMeta {
     } else {
         String::new()
     };
-    FileMeta {
-        epoch: epoch.to_string(),
-        time_system: "TAI".into(),
-        source: format!(
+    let source = match launch.primary_filter() {
+        Some((name, _)) if !launch.smoothes() => format!(
+            "padstream run, launch `{}`, {} rows{splice}",
+            launch.name,
+            launch.filter_label(name.as_str())
+        ),
+        _ => format!(
             "padstream run, launch `{}`, ekf{} smoothed by windowed rts{} (lag {} s, step {} s){splice}",
             launch.name, launch.states, launch.states, launch.product.lag, launch.product.step
         ),
+    };
+    FileMeta {
+        epoch: epoch.to_string(),
+        time_system: "TAI".into(),
+        source,
         extra: Vec::new(),
     }
 }
 
-/// The header of a run's quicklook file.
+/// The header of a run's quicklook file: the primary filter's.
 pub fn quicklook_meta(launch: &Launch, epoch: &str) -> FileMeta {
+    let primary = launch
+        .primary_filter()
+        .map(|(f, _)| f.to_string())
+        .unwrap_or_default();
+    filter_quicklook_meta(launch, epoch, &primary)
+}
+
+/// The header of the quicklook file of the filter `name`.
+pub fn filter_quicklook_meta(launch: &Launch, epoch: &str, name: &str) -> FileMeta {
     FileMeta {
         epoch: epoch.to_string(),
         time_system: "TAI".into(),
         source: format!(
-            "padstream run, launch `{}`, ekf{} quicklook (rows as filtered; starless past {} s \
+            "padstream run, launch `{}`, {} quicklook (rows as filtered; starless past {} s \
              without a star update)",
             launch.name,
-            launch.states,
+            launch.filter_label(name),
             launch.splice.gaps.threshold_ns as f64 * 1e-9
         ),
         extra: Vec::new(),

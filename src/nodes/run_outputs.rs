@@ -23,6 +23,18 @@ pub const AEM_FILE: &str = "product.aem";
 pub const QUICKLOOK_FILE: &str = "quicklook.csv";
 /// The quicklook AEM of a run.
 pub const QUICKLOOK_AEM_FILE: &str = "quicklook.aem";
+/// The start of the quicklook files of a filter run beside the primary one
+/// (`quicklook-<name>.csv`, `.aem`: [`filter_quicklook_files`]).
+pub const FILTER_QUICKLOOK_PREFIX: &str = "quicklook-";
+
+/// The CSV and AEM names of the quicklook of the filter `name` that runs beside the primary.
+pub fn filter_quicklook_files(name: &str) -> (String, String) {
+    (
+        format!("{FILTER_QUICKLOOK_PREFIX}{name}.csv"),
+        format!("{FILTER_QUICKLOOK_PREFIX}{name}.aem"),
+    )
+}
+
 /// The product node's gap summaries, beside the product.
 pub const GAPS_FILE: &str = "gaps.json";
 /// The run summary, in its output directory: written last, the commit record.
@@ -81,6 +93,33 @@ pub fn write_atomically(path: &Path, text: &str) -> Result<(), OutputError> {
 /// into place (one the run did not write is removed: it was a previous run's), then `summary` is written as `summary.json` and any stale
 /// `summary.json.partial` of a failed attempt is removed. Returns the summary's path.
 pub fn commit(out: &Path, summary: &serde_json::Value) -> Result<PathBuf, OutputError> {
+    // The side-by-side filters' quicklooks first: the run's names are those it wrote.
+    let listed = std::fs::read_dir(out).map_err(io(out))?;
+    let mut filters = Vec::new();
+    for entry in listed {
+        let name = entry.map_err(io(out))?.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with(FILTER_QUICKLOOK_PREFIX) {
+            filters.push(name.into_owned());
+        }
+    }
+    filters.sort();
+    for name in &filters {
+        let path = out.join(name);
+        match name.strip_suffix(PARTIAL_SUFFIX) {
+            Some(done) => {
+                std::fs::File::open(&path)
+                    .and_then(|f| f.sync_all())
+                    .map_err(io(&path))?;
+                std::fs::rename(&path, out.join(done)).map_err(io(&path))?;
+            }
+            // A previous run's filter this run did not have.
+            None if !filters.contains(&format!("{name}{PARTIAL_SUFFIX}")) => {
+                std::fs::remove_file(&path).map_err(io(&path))?;
+            }
+            None => {}
+        }
+    }
     for name in COMMITTED_FILES {
         let from = partial(out, name);
         if !from.exists() {
@@ -158,7 +197,15 @@ mod tests {
         std::fs::write(partial(out, AEM_FILE), "new aem").unwrap();
         // The old run spliced, this one does not: its gaps are not this run's.
         std::fs::write(out.join(GAPS_FILE), "old gaps").unwrap();
+        // Side-by-side filters: `a` ran before and now, `b` only before.
+        let (a, _) = filter_quicklook_files("a");
+        let (b, _) = filter_quicklook_files("b");
+        std::fs::write(out.join(&a), "old a").unwrap();
+        std::fs::write(out.join(&b), "old b").unwrap();
+        std::fs::write(partial(out, &a), "new a").unwrap();
         commit(out, &serde_json::json!({"complete": true})).unwrap();
+        assert_eq!(std::fs::read_to_string(out.join(&a)).unwrap(), "new a");
+        assert!(!out.join(&b).exists() && !partial(out, &a).exists());
         assert!(!out.join(GAPS_FILE).exists());
         assert_eq!(
             std::fs::read_to_string(out.join(PRODUCT_FILE)).unwrap(),

@@ -40,6 +40,9 @@ pub struct SourceFacts {
     pub starless: Vec<StarlessInterval>,
     /// Truth attitude by epoch (empty without truth), time order.
     pub truth: Vec<(MissionTime, Quat)>,
+    /// The gyro epochs, ns, increasing: the epochs a filter owes a row for
+    /// ([`crate::nodes::filter_intake`]).
+    pub epochs: std::sync::Arc<[i64]>,
 }
 
 impl SourceFacts {
@@ -53,6 +56,7 @@ impl SourceFacts {
             inputs,
             starless: data.starless.clone(),
             truth: data.truth.iter().map(|t| (t.time, t.attitude)).collect(),
+            epochs: data.gyro.iter().map(|g| g.time.ns()).collect(),
         }
     }
 }
@@ -105,7 +109,7 @@ impl SummaryBuilder {
             RowSource::Starless => 1,
             RowSource::Smoothed => 2,
             RowSource::Splice(_) => 3,
-            RowSource::Degraded => 4,
+            RowSource::Degraded | RowSource::Lost(_) => 4,
         }] += 1;
         let t = row.estimate.time;
         let truth = &self.facts.truth;
@@ -198,17 +202,28 @@ impl SummaryBuilder {
             "product_rows": self.rows,
             "rows_by_source": self.rows_by_source(),
             "product_lag_s": launch.product.lag,
-            "quicklook": {
-                "rows": quicklook.rows,
-                "rows_by_source": quicklook.rows_by_source(),
-                "metrics": quicklook.metrics(),
-            },
+            "quicklook": quicklook.report(),
             "gaps": gap_list,
             "inputs": f.inputs,
             "nodes": nodes,
             "supervision": supervision,
             "metrics": self.metrics(),
         })
+    }
+
+    /// The rows seen, by source, and their metrics: `{rows, rows_by_source, metrics: {whole,
+    /// starless}}` (arcsec; the summary's `quicklook`, and each of its `filters`).
+    pub fn report(&self) -> serde_json::Value {
+        json!({
+            "rows": self.rows,
+            "rows_by_source": self.rows_by_source(),
+            "metrics": self.metrics(),
+        })
+    }
+
+    /// The source's gyro epochs.
+    pub fn epochs(&self) -> std::sync::Arc<[i64]> {
+        self.facts.epochs.clone()
     }
 
     fn rows_by_source(&self) -> serde_json::Value {
@@ -239,4 +254,23 @@ fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
             })
         }
     }
+}
+
+/// The summary's `filters.<name>` of one filter: its rows (`quicklook`: as the product labels
+/// them) by source with their metrics, what its stream delivered (`intake`), its `kind`
+/// (`ekf`, `external`) and whether it is the `primary` one the products are built from.
+pub fn filter_report(
+    quicklook: &SummaryBuilder,
+    intake: &crate::nodes::filter_intake::FilterIntake,
+    kind: &str,
+    primary: bool,
+) -> serde_json::Value {
+    let mut v = quicklook.report();
+    v["kind"] = kind.into();
+    v["primary"] = primary.into();
+    v["received"] = intake.received.into();
+    v["accepted"] = intake.accepted.into();
+    v["rejected"] = json!(intake.rejected());
+    v["lost"] = json!(intake.lost());
+    v
 }

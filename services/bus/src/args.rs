@@ -12,12 +12,20 @@ pub struct NodeArgs {
     /// The run's bus prefix (the launcher makes a unique one).
     #[arg(long)]
     pub prefix: String,
+    /// The node's name in the launch file (its bus and health name; a filter publishes on
+    /// `attitude/<name>`). Absent when a node is started by hand: the node kind's name.
+    #[arg(long)]
+    pub name: Option<String>,
     /// Replay speed: `max` or a factor of real time (overrides the launch file).
     #[arg(long)]
     pub speed: Option<String>,
     /// Output directory (overrides the launch file).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The run's resolved filter tuning (a JSON `FilterTuning`, SI units), which the launcher
+    /// gives external nodes; padstream's own nodes resolve it from the launch file.
+    #[arg(long)]
+    pub tuning: Option<PathBuf>,
     /// Consumers a publisher waits for before it sends.
     #[arg(long, default_value_t = 1)]
     pub consumers: usize,
@@ -50,9 +58,15 @@ impl NodeArgs {
         Ok(launch)
     }
 
+    /// The node's name: `--name`, else `kind` (the name every shipped launch file gives it).
+    pub fn name_or<'a>(&'a self, kind: &'a str) -> &'a str {
+        self.name.as_deref().unwrap_or(kind)
+    }
+
     /// What every node does first: log to stderr, read its launch file, start its heartbeat
-    /// (`health`), join its run's bus as `name`.
-    pub fn start(&self, name: &str) -> Result<(padstream::launch::Launch, crate::Bus), String> {
+    /// (`health`), join its run's bus as its name ([`NodeArgs::name_or`] `kind`).
+    pub fn start(&self, kind: &str) -> Result<(padstream::launch::Launch, crate::Bus), String> {
+        let name = self.name_or(kind);
         crate::init_logging();
         die_with_launcher()?;
         let launch = self.load_launch()?;

@@ -246,6 +246,51 @@ impl crate::Bus {
     }
 }
 
+/// Which nodes of the run are alive, by their heartbeats on `<prefix>/health`: a node whose
+/// heartbeat (every 250 ms, from a thread of its own, whatever its main loop does) stopped has
+/// died, or was stopped by the launcher. The product node watches the filters with it: an
+/// optional filter the launcher let go never sends its end marker.
+pub struct Liveness {
+    monitor: HealthMonitor,
+    last_seen: std::collections::HashMap<String, std::time::Instant>,
+    refreshed: Option<std::time::Instant>,
+}
+
+impl Liveness {
+    /// Watches the run's health topic.
+    pub fn new(bus: &crate::Bus) -> Result<Liveness, crate::BusError> {
+        Ok(Liveness {
+            monitor: bus.health_monitor()?,
+            last_seen: Default::default(),
+            refreshed: None,
+        })
+    }
+
+    /// Takes the reports queued (connecting to new nodes' heartbeats a few times a second).
+    pub fn refresh(&mut self) {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        let now = std::time::Instant::now();
+        if self
+            .refreshed
+            .is_none_or(|t| now.duration_since(t) > HEARTBEAT)
+        {
+            let _ = self.monitor.update_connections();
+            self.refreshed = Some(now);
+        }
+        while let Ok(Some(s)) = self.monitor.receive() {
+            if let Some(name) = s.payload().node_name() {
+                self.last_seen.insert(name.to_string(), now);
+            }
+        }
+    }
+
+    /// How long `node` has been silent; `None` if it was never heard (a node that publishes
+    /// no heartbeat on the bus is not watched).
+    pub fn silent_for(&self, node: &str) -> Option<Duration> {
+        self.last_seen.get(node).map(|t| t.elapsed())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

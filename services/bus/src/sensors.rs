@@ -6,7 +6,9 @@ use std::time::Duration;
 use padstream_messages::topics::{Stream, Topic, qos};
 use padstream_messages::wire::{EndOfStream, GyroSample, StarFrame, Watermark};
 
-use crate::{Bus, BusError, Receiver, WaitGuard, WaitSet};
+use padstream::nodes::filter_node::FilterNode;
+
+use crate::{Bus, BusError, Health, Receiver, WaitGuard, WaitSet};
 
 /// The subscriptions of a node that consumes the replays.
 pub struct SensorInputs {
@@ -54,6 +56,59 @@ impl SensorInputs {
         ])
     }
 
+    /// Feeds what is queued to a filter `node`, in the order its merge needs: the watermarks
+    /// are read before the frames they vouch for (which are queued by then) and applied
+    /// after them, an end marker before the queue it closes; at most `max_gyro` samples per
+    /// pass, so that the node publishes as it goes. Returns whether anything came.
+    pub fn feed<const C: usize>(
+        &self,
+        node: &mut FilterNode<C>,
+        state: &mut FeedState,
+        health: &Health,
+        max_gyro: usize,
+    ) -> Result<bool, BusError> {
+        let mut busy = false;
+        self.clear_wakeups();
+        state.marks.clear();
+        while let Some(m) = self.star_mark.try_receive()? {
+            state.marks.push(m);
+        }
+        while let Some(m) = self.star.try_receive()? {
+            busy = true;
+            node.on_star(&m);
+        }
+        for m in &state.marks {
+            busy = true;
+            node.on_star_watermark(m);
+        }
+        if !state.star_done && self.star_end.try_receive()?.is_some() {
+            // Frames published before the end marker may still be queued: drain them first.
+            while let Some(m) = self.star.try_receive()? {
+                node.on_star(&m);
+            }
+            node.on_star_end();
+            state.star_done = true;
+            busy = true;
+        }
+        for _ in 0..max_gyro {
+            let Some(m) = self.gyro.try_receive()? else {
+                break;
+            };
+            busy = true;
+            health.progress(m.time_ns);
+            node.on_gyro(&m);
+        }
+        if !state.gyro_done && self.gyro_end.try_receive()?.is_some() {
+            // Samples published before the end marker may still be queued: drain them first.
+            while let Some(m) = self.gyro.try_receive()? {
+                node.on_gyro(&m);
+            }
+            state.gyro_done = true;
+            busy = true;
+        }
+        Ok(busy)
+    }
+
     /// Consumes the pending wake-ups of all five (before draining their queues).
     pub fn clear_wakeups(&self) {
         self.gyro.clear_wakeups();
@@ -61,5 +116,22 @@ impl SensorInputs {
         self.star_mark.clear_wakeups();
         self.gyro_end.clear_wakeups();
         self.star_end.clear_wakeups();
+    }
+}
+
+/// Where a filter's inputs stand between [`SensorInputs::feed`] passes.
+#[derive(Debug, Default)]
+pub struct FeedState {
+    /// The gyro stream's end marker came.
+    pub gyro_done: bool,
+    /// The star stream's end marker came.
+    pub star_done: bool,
+    marks: Vec<Watermark>,
+}
+
+impl FeedState {
+    /// Both streams have ended.
+    pub fn ended(&self) -> bool {
+        self.gyro_done && self.star_done
     }
 }

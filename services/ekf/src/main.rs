@@ -1,8 +1,10 @@
 //! `padstream-ekf`: the filter node. Subscribes to `<prefix>/gyro` and `<prefix>/star` (and
-//! their ends, and the star watermarks), validates every message (rejects are counted and logged), merges the streams by
-//! mission time with the star watermark, runs the 6- or 15-state EKF and publishes one estimate
-//! per gyro epoch on `<prefix>/attitude/ekf`, and its windowed smoother's, `[product] lag` s of
-//! mission time later, on `<prefix>/attitude/smoothed`; then an end of each stream.
+//! their ends, and the star watermarks), validates every message (rejects are counted and
+//! logged), merges the streams by mission time with the star watermark, runs the 6- or
+//! 15-state EKF and publishes one estimate per gyro epoch on `<prefix>/attitude/<name>` (its
+//! launch file name); the run's primary filter also publishes its windowed smoother's,
+//! `[product] lag` s of mission time later, on `<prefix>/attitude/smoothed`; then an end of
+//! each stream.
 
 use std::time::Duration;
 
@@ -13,9 +15,9 @@ use padstream::nodes::filter_node::FilterNode;
 use padstream::nodes::message_conversions::estimate_to_wire;
 use padstream::nodes::one_process::launch_tuning;
 use padstream_bus::args::NodeArgs;
-use padstream_bus::sensors::SensorInputs;
+use padstream_bus::sensors::{FeedState, SensorInputs};
 use padstream_bus::{Health, NodeCounters, Sender, WaitSet};
-use padstream_messages::topics::{Stream, Topic, qos};
+use padstream_messages::topics::{FilterName, Stream, Topic, qos};
 use padstream_messages::wire::{self, filter_id};
 
 /// The longest an idle node sleeps without a wake-up (wake-ups can be lost harmlessly).
@@ -25,46 +27,61 @@ const IDLE_WAIT: Duration = Duration::from_millis(10);
 struct Cli {
     #[command(flatten)]
     node: NodeArgs,
+    /// The filter's states, 6 or 15, over the launch file's `[filter] states` (so that one
+    /// run can compare both side by side: `args = ["--states", "6"]`).
+    #[arg(long, value_parser = ["6", "15"])]
+    states: Option<String>,
 }
 
 struct Ports {
     inputs: SensorInputs,
     out: Sender<wire::AttitudeEstimate>,
     out_end: Sender<wire::EndOfStream>,
-    smoothed: Sender<wire::AttitudeEstimate>,
-    smoothed_end: Sender<wire::EndOfStream>,
+    /// The smoother's stream, when this is the primary filter.
+    smoothed: Option<(Sender<wire::AttitudeEstimate>, Sender<wire::EndOfStream>)>,
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    let (launch, bus) = cli.node.start("ekf").map_err(anyhow::Error::msg)?;
+    let name = cli.node.name_or("ekf").to_string();
+    let (launch, bus) = cli.node.start(&name).map_err(anyhow::Error::msg)?;
+    let me = FilterName::new(&name)?;
+    let primary = launch.smoothes() && launch.primary_filter().map(|(f, _)| f) == Some(me);
+    let states = match cli.states.as_deref() {
+        Some("6") => 6,
+        Some(_) => 15,
+        None => launch.states,
+    };
     let ports = Ports {
         inputs: SensorInputs::open(&bus)?,
-        out: bus.sender(Topic::AttitudeEkf, qos::ATTITUDE_BUFFER)?,
-        out_end: bus.sender(Topic::End(Stream::AttitudeEkf), qos::EVENT_BUFFER)?,
-        smoothed: bus.sender(Topic::AttitudeSmoothed, qos::ATTITUDE_BUFFER)?,
-        smoothed_end: bus.sender(Topic::End(Stream::AttitudeSmoothed), qos::EVENT_BUFFER)?,
+        out: bus.sender(Topic::Filter(me), qos::ATTITUDE_BUFFER)?,
+        out_end: bus.sender(Topic::End(Stream::Filter(me)), qos::EVENT_BUFFER)?,
+        smoothed: if primary {
+            Some((
+                bus.sender(Topic::AttitudeSmoothed, qos::ATTITUDE_BUFFER)?,
+                bus.sender(Topic::End(Stream::AttitudeSmoothed), qos::EVENT_BUFFER)?,
+            ))
+        } else {
+            None
+        },
     };
     let timeout = cli.node.timeout();
     ports.inputs.wait_for_publishers(timeout)?;
     ports
         .out
         .wait_for_subscribers(cli.node.consumers, timeout)?;
-    for s in [&ports.out_end, &ports.smoothed_end] {
-        s.wait_for_subscribers(cli.node.consumers, timeout)?;
-    }
     ports
-        .smoothed
+        .out_end
         .wait_for_subscribers(cli.node.consumers, timeout)?;
+    if let Some((rows, end)) = &ports.smoothed {
+        rows.wait_for_subscribers(cli.node.consumers, timeout)?;
+        end.wait_for_subscribers(cli.node.consumers, timeout)?;
+    }
     let health = bus.health();
     let tuning = launch_tuning(&launch)?.values;
-    let smoother = DefinitiveSmoother::new(
-        launch.states,
-        tuning,
-        launch.product.lag,
-        launch.product.step,
-    );
-    let counters = if launch.states == 6 {
+    let smoother = primary
+        .then(|| DefinitiveSmoother::new(states, tuning, launch.product.lag, launch.product.step));
+    let counters = if states == 6 {
         run::<C6>(&ports, health, tuning, smoother)?
     } else {
         run::<C15>(&ports, health, tuning, smoother)?
@@ -73,7 +90,7 @@ fn main() -> anyhow::Result<()> {
         "{}",
         counters
             .0
-            .json_line_with("ekf", &[("unused_stars", counters.1)])
+            .json_line_with(&name, &[("unused_stars", counters.1)])
     );
     Ok(())
 }
@@ -82,7 +99,7 @@ fn run<const C: usize>(
     p: &Ports,
     health: &Health,
     tuning: FilterTuning,
-    mut smoother: DefinitiveSmoother,
+    mut smoother: Option<DefinitiveSmoother>,
 ) -> anyhow::Result<(NodeCounters, u64)> {
     let mut node = FilterNode::<C>::new(tuning);
     let mut estimates = Vec::new();
@@ -94,54 +111,13 @@ fn run<const C: usize>(
     } else {
         (filter_id::EKF6, filter_id::RTS6)
     };
-    let (mut gyro_done, mut star_done) = (false, false);
+    let mut state = FeedState::default();
     let mut counters = NodeCounters::default();
     let mut seq = 0u64;
-    let mut marks = Vec::new();
     let ws = WaitSet::new()?;
     let _inputs = p.inputs.attach(&ws)?;
     loop {
-        let mut busy = false;
-        p.inputs.clear_wakeups();
-        // A watermark promises the frames stamped before it were sent, so they are queued
-        // already: take the watermarks, then the frames, then apply the watermarks.
-        marks.clear();
-        while let Some(m) = p.inputs.star_mark.try_receive()? {
-            marks.push(m);
-        }
-        while let Some(m) = p.inputs.star.try_receive()? {
-            busy = true;
-            node.on_star(&m);
-        }
-        for m in &marks {
-            busy = true;
-            node.on_star_watermark(m);
-        }
-        if !star_done && p.inputs.star_end.try_receive()?.is_some() {
-            // Frames published before the end marker may still be queued: drain them first.
-            while let Some(m) = p.inputs.star.try_receive()? {
-                node.on_star(&m);
-            }
-            node.on_star_end();
-            star_done = true;
-            busy = true;
-        }
-        for _ in 0..256 {
-            let Some(m) = p.inputs.gyro.try_receive()? else {
-                break;
-            };
-            busy = true;
-            health.progress(m.time_ns);
-            node.on_gyro(&m);
-        }
-        if !gyro_done && p.inputs.gyro_end.try_receive()?.is_some() {
-            // Samples published before the end marker may still be queued: drain them first.
-            while let Some(m) = p.inputs.gyro.try_receive()? {
-                node.on_gyro(&m);
-            }
-            gyro_done = true;
-            busy = true;
-        }
+        let busy = p.inputs.feed(&mut node, &mut state, health, 256)?;
         estimates.clear();
         events.clear();
         node.poll_measured(&mut estimates, &mut events)?;
@@ -156,16 +132,18 @@ fn run<const C: usize>(
             }
             seq += 1;
         }
-        smoothed.clear();
-        smoother.push(&estimates, &events, &mut smoothed)?;
-        send_smoothed(p, &smoothed, smoother_id, &mut smoothed_seq, &mut counters);
+        if let Some(smoother) = &mut smoother {
+            smoothed.clear();
+            smoother.push(&estimates, &events, &mut smoothed)?;
+            send_smoothed(p, &smoothed, smoother_id, &mut smoothed_seq, &mut counters);
+        }
         counters.received = node.counters.received;
         counters.rejected = node.counters.rejected;
         health.counters(&counters);
-        if gyro_done && star_done {
+        if state.ended() {
             health.ended();
         }
-        if gyro_done && star_done && node.pending() == 0 {
+        if state.ended() && node.pending() == 0 {
             node.report_unused_stars();
             break;
         }
@@ -179,15 +157,17 @@ fn run<const C: usize>(
         last_time_ns: 0,
     })?;
     // The smoother's last rows need every datum: they go after the filter's end.
-    smoothed.clear();
-    smoother.finish(&mut smoothed)?;
-    send_smoothed(p, &smoothed, smoother_id, &mut smoothed_seq, &mut counters);
-    p.smoothed_end.send(wire::EndOfStream {
-        messages: smoothed_seq,
-        last_seq: smoothed_seq.wrapping_sub(1),
-        last_time_ns: 0,
-    })?;
-    tracing::info!(rows = smoothed_seq, "smoothed rows published");
+    if let (Some(smoother), Some((_, end))) = (&mut smoother, &p.smoothed) {
+        smoothed.clear();
+        smoother.finish(&mut smoothed)?;
+        send_smoothed(p, &smoothed, smoother_id, &mut smoothed_seq, &mut counters);
+        end.send(wire::EndOfStream {
+            messages: smoothed_seq,
+            last_seq: smoothed_seq.wrapping_sub(1),
+            last_time_ns: 0,
+        })?;
+        tracing::info!(rows = smoothed_seq, "smoothed rows published");
+    }
     for r in &node.rejections {
         tracing::warn!(stream = r.stream, seq = r.seq, reason = %r.reason, "rejected");
     }
@@ -204,8 +184,11 @@ fn send_smoothed(
     seq: &mut u64,
     counters: &mut NodeCounters,
 ) {
+    let Some((out, _)) = &p.smoothed else {
+        return;
+    };
     for (e, rate) in rows {
-        if let Err(err) = p.smoothed.send(estimate_to_wire(e, *seq, filter, rate)) {
+        if let Err(err) = out.send(estimate_to_wire(e, *seq, filter, rate)) {
             counters.dropped += 1;
             tracing::error!("{err}");
         }

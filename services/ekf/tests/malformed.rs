@@ -12,7 +12,7 @@ use padstream::nodes::message_conversions::{estimate_to_wire, gyro_to_wire, star
 use padstream::scenario::Scenario;
 use padstream::sim::Simulation;
 use padstream_bus::Bus;
-use padstream_messages::topics::{RunPrefix, Stream, Topic, qos, run_shm_objects};
+use padstream_messages::topics::{FilterName, RunPrefix, Stream, Topic, qos, run_shm_objects};
 use padstream_messages::wire;
 
 const PEER_TIMEOUT: Duration = Duration::from_secs(30);
@@ -61,7 +61,10 @@ fn malformed_messages_are_rejected_counted_and_the_rest_is_processed() {
         let e = |e: padstream_bus::BusError| e.to_string();
         let mut streams = Vec::new();
         for (topic, stream) in [
-            (Topic::AttitudeEkf, Stream::AttitudeEkf),
+            (
+                Topic::Filter(FilterName::EKF),
+                Stream::Filter(FilterName::EKF),
+            ),
             (Topic::AttitudeSmoothed, Stream::AttitudeSmoothed),
         ] {
             let rx = bus

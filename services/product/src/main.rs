@@ -1,7 +1,10 @@
-//! `padstream-product`: the sink. Subscribes to `<prefix>/attitude/ekf` and its end, validates
-//! every estimate, and writes the product files (`product.csv` and the CCSDS AEM `product.aem`,
-//! the same writer as `padstream run --offline`) to the run's output directory as rows are
-//! released.
+//! `padstream-product`: the sink. Subscribes to every filter's `<prefix>/attitude/<name>` and
+//! its end, checks every estimate (`nodes::filter_intake`: a plug-in is untrusted), writes each
+//! filter's quicklook as its rows come (the primary's `quicklook.csv`, the others'
+//! `quicklook-<name>.csv`), and the definitive product files (`product.csv` and the CCSDS AEM
+//! `product.aem`, the same writer as `padstream run --offline`) from the smoother's rows
+//! (`attitude/smoothed`) — or, when the primary filter is a plug-in, from its own rows —
+//! spliced, as rows are released.
 
 use std::time::{Duration, Instant, SystemTime};
 
@@ -9,24 +12,111 @@ use clap::Parser;
 use std::collections::{HashMap, VecDeque};
 
 use anyhow::Context;
+use padstream::launch::NodeKind;
+use padstream::nodes::filter_intake::FilterIntake;
 use padstream::nodes::message_conversions::estimate_from_wire;
 use padstream::nodes::one_process::{launch_tuning, load_source_reported, source_epoch};
 use padstream::nodes::product_assembly::{ProductAssembler, SegmentBuilder};
 use padstream::nodes::product_files::ProductFiles;
 use padstream::nodes::quicklook::Quicklook;
 use padstream::nodes::run_outputs::GAPS_FILE;
-use padstream::nodes::run_summary::{SourceFacts, SummaryBuilder};
+use padstream::nodes::run_summary::{SourceFacts, SummaryBuilder, filter_report};
 use padstream::offline::{ProductRow, Source as RowSource};
 use padstream::time::MissionTime;
 use padstream_bus::args::NodeArgs;
+use padstream_bus::health::Liveness;
 use padstream_bus::{NodeCounters, Receiver, WaitSet};
-use padstream_messages::topics::{Stream, Topic, qos};
+use padstream_messages::topics::{FilterName, Stream, Topic, qos};
 use padstream_messages::wire::{self, gap_kind};
 
 #[derive(Parser)]
 struct Cli {
     #[command(flatten)]
     node: NodeArgs,
+}
+
+/// One filter's stream and what the product makes of it.
+struct FilterStream {
+    name: FilterName,
+    kind: &'static str,
+    intake: FilterIntake,
+    quicklook: Quicklook,
+    summary: SummaryBuilder,
+    files: ProductFiles,
+    done: bool,
+    /// Rows settled by the latest drain (its own, and flagged ones for epochs it failed).
+    rows: Vec<ProductRow>,
+}
+
+/// A filter's subscriptions (apart from [`FilterStream`]: the wait set borrows them).
+struct FilterPorts {
+    rx: Receiver<wire::AttitudeEstimate>,
+    end: Receiver<wire::EndOfStream>,
+}
+
+/// At most this many rejections of one filter are logged one by one; all are counted.
+const LOGGED_REJECTIONS: u64 = 20;
+
+impl FilterStream {
+    /// Takes what the filter sent, the end marker first (what was sent before it is
+    /// queued): its rows, quicklook-labelled, in `self.rows`.
+    ///
+    /// `gone`: the filter's heartbeat stopped without an end of its stream (the launcher let
+    /// an optional filter go): what it sent is taken, and the epochs left are flagged.
+    fn drain(
+        &mut self,
+        p: &FilterPorts,
+        receipts: Option<&mut Vec<(i64, i64)>>,
+        gone: bool,
+    ) -> anyhow::Result<bool> {
+        p.end.clear_wakeups();
+        p.rx.clear_wakeups();
+        let ending = !self.done && p.end.try_receive()?.is_some();
+        let mut settled = Vec::new();
+        let mut busy = false;
+        let mut receipts = receipts;
+        while let Some(m) = p.rx.try_receive()? {
+            busy = true;
+            if let Some(r) = receipts.as_deref_mut() {
+                r.push((m.time_ns, unix_ns()));
+            }
+            if let Err(why) = self.intake.on_message(&m, &mut settled) {
+                let n = self.intake.rejected_total();
+                if n <= LOGGED_REJECTIONS {
+                    tracing::warn!(filter = %self.name, seq = m.seq, "rejected: {why}");
+                }
+                if n == LOGGED_REJECTIONS {
+                    tracing::warn!(filter = %self.name, "further rejections only counted");
+                }
+            }
+        }
+        if ending {
+            self.intake.on_end(&mut settled);
+            self.done = true;
+            busy = true;
+        } else if gone && !self.done {
+            tracing::error!(filter = %self.name, "the filter is gone without ending its stream: its epochs left are flagged `degraded:failed`");
+            self.intake.on_failed(&mut settled);
+            self.done = true;
+            busy = true;
+        }
+        self.rows.clear();
+        for row in settled {
+            self.rows.push(match row.source {
+                RowSource::Lost(_) => row,
+                _ => self.quicklook.row(&row.estimate),
+            });
+        }
+        for row in &self.rows {
+            self.summary.on_row(row, &row.estimate, &[]);
+        }
+        self.files.push(&self.rows)?;
+        if !self.rows.is_empty() {
+            // A near-real-time consumer reads the growing file: it gets each batch at once.
+            self.files.flush()?;
+        }
+        Ok(busy)
+    }
 }
 
 /// The inputs of a splicing run besides the EKF stream.
@@ -55,13 +145,18 @@ fn main() -> anyhow::Result<()> {
         SourceFacts::of(&data, inputs)
     };
     bus.health().busy(false);
-    let rx = bus.receiver::<wire::AttitudeEstimate>(Topic::AttitudeEkf, qos::ATTITUDE_BUFFER)?;
-    let end =
-        bus.receiver::<wire::EndOfStream>(Topic::End(Stream::AttitudeEkf), qos::EVENT_BUFFER)?;
-    let smoothed_rx =
-        bus.receiver::<wire::AttitudeEstimate>(Topic::AttitudeSmoothed, qos::ATTITUDE_BUFFER)?;
-    let smoothed_end =
-        bus.receiver::<wire::EndOfStream>(Topic::End(Stream::AttitudeSmoothed), qos::EVENT_BUFFER)?;
+    let smoothes = launch.smoothes();
+    let smoothed = if smoothes {
+        Some((
+            bus.receiver::<wire::AttitudeEstimate>(Topic::AttitudeSmoothed, qos::ATTITUDE_BUFFER)?,
+            bus.receiver::<wire::EndOfStream>(
+                Topic::End(Stream::AttitudeSmoothed),
+                qos::EVENT_BUFFER,
+            )?,
+        ))
+    } else {
+        None
+    };
     let sp = if launch.splices() {
         Some(SplicePorts {
             gap: bus.receiver(Topic::Gap, qos::EVENT_BUFFER)?,
@@ -80,36 +175,74 @@ fn main() -> anyhow::Result<()> {
         sp.gap_mark.wait_for_publishers(1, timeout)?;
         sp.gap_end.wait_for_publishers(1, timeout)?;
     }
-    rx.wait_for_publishers(1, timeout)?;
-    end.wait_for_publishers(1, timeout)?;
-    smoothed_rx.wait_for_publishers(1, timeout)?;
-    smoothed_end.wait_for_publishers(1, timeout)?;
+    if let Some((rows, end)) = &smoothed {
+        rows.wait_for_publishers(1, timeout)?;
+        end.wait_for_publishers(1, timeout)?;
+    }
     let mut summary = SummaryBuilder::new(facts);
-    let mut quick_summary = summary.sibling();
-    let mut quicklook = Quicklook::new(launch.splice.gaps.threshold_ns);
+    let out = cli.node.out.clone().unwrap_or_else(|| launch.out.clone());
+    // The epoch label of the source, as the offline run writes it.
+    let epoch = source_epoch(&launch)?;
+    let primary = launch
+        .primary_filter()
+        .map(|(f, _)| f)
+        .context("the launch file has no filter")?;
+    let mut filters = Vec::new();
+    let mut ports = Vec::new();
+    // The primary filter first: its rows are the product's.
+    let mut named = launch.filters();
+    named.sort_by_key(|(f, _)| *f != primary);
+    for (name, node) in named {
+        let rx =
+            bus.receiver::<wire::AttitudeEstimate>(Topic::Filter(name), qos::ATTITUDE_BUFFER)?;
+        let end =
+            bus.receiver::<wire::EndOfStream>(Topic::End(Stream::Filter(name)), qos::EVENT_BUFFER)?;
+        rx.wait_for_publishers(1, timeout)?;
+        end.wait_for_publishers(1, timeout)?;
+        let files = if name == primary {
+            ProductFiles::create_quicklook(&out, &launch, &epoch)?
+        } else {
+            ProductFiles::create_filter_quicklook(&out, &launch, &epoch, name.as_str())?
+        };
+        ports.push(FilterPorts { rx, end });
+        filters.push(FilterStream {
+            name,
+            kind: if node.kind == NodeKind::Ekf {
+                "ekf"
+            } else {
+                "external"
+            },
+            intake: FilterIntake::new(summary.epochs()),
+            quicklook: Quicklook::new(launch.splice.gaps.threshold_ns),
+            summary: summary.sibling(),
+            files,
+            done: false,
+            rows: Vec::new(),
+        });
+    }
+
     // The filter's estimates not yet matched with a definitive row of the same epoch: the
     // summary compares the two inside gaps (at most lag + step of mission time).
     let mut ekf_held: VecDeque<padstream::estimators::Estimate> = VecDeque::new();
     let mut base_rows: Vec<padstream::estimators::Estimate> = Vec::new();
     let c = launch.splice;
-    let mut assembler =
-        ProductAssembler::new(c.splice.post_margin_s + c.timeout_s, RowSource::Smoothed);
+    let base = if smoothes {
+        RowSource::Smoothed
+    } else {
+        RowSource::Ekf
+    };
+    let mut assembler = ProductAssembler::new(c.splice.post_margin_s + c.timeout_s, base);
     if sp.is_none() {
         assembler.on_release_all();
     }
     let mut counters = NodeCounters::default();
-    let out = cli.node.out.clone().unwrap_or_else(|| launch.out.clone());
-    // The epoch label of the source, as the offline run writes it.
-    let epoch = source_epoch(&launch)?;
     // Rows are written as they are released: CSV and AEM from the stream.
     let mut files = ProductFiles::create(&out, &launch, &epoch)?;
-    let mut quick_files = ProductFiles::create_quicklook(&out, &launch, &epoch)?;
     let mut rows: Vec<ProductRow> = Vec::new();
-    let mut quick_rows: Vec<ProductRow> = Vec::new();
     let mut last = None;
     let mut last_smoothed = None;
-    let mut smoothed_done = false;
-    let (mut ekf_done, mut gaps_done, mut chunks_done) = (false, sp.is_none(), sp.is_none());
+    let mut smoothed_done = !smoothes;
+    let (mut gaps_done, mut chunks_done) = (sp.is_none(), sp.is_none());
     let mut receipts = Vec::new();
     let mut progress = Progress::default();
     let mut segments: HashMap<u64, SegmentBuilder> = HashMap::new();
@@ -120,12 +253,17 @@ fn main() -> anyhow::Result<()> {
     let mut until: HashMap<u64, i64> = HashMap::new();
     let mut latency: HashMap<u64, f64> = HashMap::new();
     let ws = WaitSet::new()?;
-    let mut attached = vec![
-        rx.attach(&ws)?,
-        end.attach(&ws)?,
-        smoothed_rx.attach(&ws)?,
-        smoothed_end.attach(&ws)?,
-    ];
+    // A filter silent this long (no heartbeat) is gone: the launcher's stall timeout, and
+    // then some.
+    let mut liveness = Liveness::new(&bus)?;
+    let patience = Duration::from_secs_f64(cli.node.stall_timeout.max(1.0));
+    let mut attached = Vec::new();
+    for p in &ports {
+        attached.extend([p.rx.attach(&ws)?, p.end.attach(&ws)?]);
+    }
+    if let Some((rows, end)) = &smoothed {
+        attached.extend([rows.attach(&ws)?, end.attach(&ws)?]);
+    }
     if let Some(sp) = &sp {
         attached.extend([
             sp.gap.attach(&ws)?,
@@ -139,18 +277,20 @@ fn main() -> anyhow::Result<()> {
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
             // Stopped from outside (the launcher's grace period): what was released is
             // written out whole, and stays `*.partial`.
-            quick_files.finish()?;
+            for f in filters {
+                f.files.finish()?;
+            }
             let rows = files.finish()?;
             anyhow::bail!("stopped by a signal: {rows} rows flushed, the product is partial");
         }
         let mut busy = false;
-        rx.clear_wakeups();
-        end.clear_wakeups();
-        smoothed_rx.clear_wakeups();
-        smoothed_end.clear_wakeups();
         // End markers first: what was sent before them is queued, and is read below.
-        let ekf_ending = !ekf_done && end.try_receive()?.is_some();
-        let smoothed_ending = !smoothed_done && smoothed_end.try_receive()?.is_some();
+        let mut smoothed_ending = false;
+        if let Some((rows, end)) = &smoothed {
+            rows.clear_wakeups();
+            end.clear_wakeups();
+            smoothed_ending = !smoothed_done && end.try_receive()?.is_some();
+        }
         if let Some(sp) = &sp {
             sp.gap.clear_wakeups();
             sp.chunks.clear_wakeups();
@@ -206,35 +346,38 @@ fn main() -> anyhow::Result<()> {
             }
             chunks_done |= chunks_ending;
         }
-        quick_rows.clear();
-        while let Some(m) = rx.try_receive()? {
-            busy = true;
-            counters.received += 1;
-            if cli.node.latency_log.is_some() {
-                receipts.push((m.time_ns, unix_ns()));
+        liveness.refresh();
+        for (k, (f, p)) in filters.iter_mut().zip(&ports).enumerate() {
+            let log = (k == 0 && cli.node.latency_log.is_some()).then_some(&mut receipts);
+            let gone = liveness
+                .silent_for(f.name.as_str())
+                .is_some_and(|d| d > patience);
+            busy |= f.drain(p, log, gone)?;
+            if k > 0 {
+                continue;
             }
-            match m.validate(last).ok().and_then(|()| estimate_from_wire(&m)) {
-                Some(e) => {
-                    last = Some(m.time_ns);
-                    quick_rows.push(quicklook.row(&e));
-                    assembler.on_filter_time(e.time);
-                    ekf_held.push_back(e);
-                }
-                None => {
-                    counters.rejected += 1;
-                    tracing::warn!(seq = m.seq, "rejected estimate");
+            for row in &f.rows {
+                last = Some(row.estimate.time.ns());
+                assembler.on_filter_time(row.estimate.time);
+                ekf_held.push_back(row.estimate);
+                if !smoothes {
+                    // The plug-in's rows are the product's (flagged epochs included).
+                    assembler.on_row(ProductRow {
+                        estimate: row.estimate,
+                        source: match row.source {
+                            RowSource::Lost(_) => row.source,
+                            _ => RowSource::Ekf,
+                        },
+                    });
                 }
             }
         }
-        for row in &quick_rows {
-            quick_summary.on_row(row, &row.estimate, &[]);
-        }
-        quick_files.push(&quick_rows)?;
-        if !quick_rows.is_empty() {
-            // A near-real-time consumer reads the growing file: it gets each batch at once.
-            quick_files.flush()?;
-        }
-        while let Some(m) = smoothed_rx.try_receive()? {
+        while let Some(m) = smoothed
+            .as_ref()
+            .map(|(rows, _)| rows.try_receive())
+            .transpose()?
+            .flatten()
+        {
             busy = true;
             counters.received += 1;
             match m
@@ -252,14 +395,14 @@ fn main() -> anyhow::Result<()> {
                 }
             }
         }
-        ekf_done |= ekf_ending;
         smoothed_done |= smoothed_ending;
+        let filters_done = filters.iter().all(|f| f.done);
         let health = bus.health();
         if let Some(t) = last {
             health.progress(t);
         }
-        health.counters(&counters);
-        if ekf_done && smoothed_done && gaps_done && chunks_done {
+        health.counters(&with_filters(&counters, &filters));
+        if filters_done && smoothed_done && gaps_done && chunks_done {
             health.ended();
         }
         if let Some(t) = last {
@@ -269,7 +412,7 @@ fn main() -> anyhow::Result<()> {
                 }
             }
         }
-        let finished = ekf_done && smoothed_done && gaps_done && chunks_done;
+        let finished = filters_done && smoothed_done && gaps_done && chunks_done;
         if finished {
             assembler.finish();
         }
@@ -310,7 +453,19 @@ fn main() -> anyhow::Result<()> {
         }
     }
     drop(attached);
-    quick_files.finish()?;
+    let counters = with_filters(&counters, &filters);
+    let mut reports = serde_json::Map::new();
+    for f in &filters {
+        let report = filter_report(&f.summary, &f.intake, f.kind, f.name == primary);
+        reports.insert(f.name.to_string(), report);
+    }
+    let quicklook = filters.remove(0);
+    let quick_summary = quicklook.summary.clone();
+    quicklook.files.finish()?;
+    for f in filters {
+        f.files.finish()?;
+    }
+    let mut counters = counters;
     counters.published = files.finish()? as u64;
     let mut gaps = Vec::new();
     if sp.is_some() {
@@ -328,7 +483,7 @@ fn main() -> anyhow::Result<()> {
     }
     // The launcher adds the nodes' counters and its supervision record, and commits it.
     let tuning = launch_tuning(&launch)?;
-    let summary = summary.finish(
+    let mut summary = summary.finish(
         &launch,
         &tuning,
         &gaps,
@@ -336,9 +491,21 @@ fn main() -> anyhow::Result<()> {
         serde_json::Value::Null,
         &quick_summary,
     );
+    summary["filters"] = reports.into();
+    summary["primary"] = primary.as_str().into();
     println!("{}", serde_json::json!({ "summary": summary }));
     println!("{}", counters.json_line("product"));
     Ok(())
+}
+
+/// The node's counters with every filter stream's messages in them.
+fn with_filters(counters: &NodeCounters, filters: &[FilterStream]) -> NodeCounters {
+    let mut c = *counters;
+    for f in filters {
+        c.received += f.intake.received;
+        c.rejected += f.intake.rejected_total();
+    }
+    c
 }
 
 fn unix_ns() -> i64 {

@@ -16,7 +16,7 @@ use padstream::launch::pin_tuning;
 use padstream::nodes::one_process::{launch_tuning, source_epoch};
 use padstream_bus::args::NodeArgs;
 use padstream_bus::{Bus, NodeCounters, Receiver, WaitGuard, WaitSet};
-use padstream_messages::topics::{Stream, Topic, qos};
+use padstream_messages::topics::{FilterName, Stream, Topic, qos};
 use padstream_messages::wire;
 
 /// The recording's file name in the run's output directory (unless `--file` is given).
@@ -91,7 +91,8 @@ fn tap<T: Debug + ZeroCopySend + Copy + 'static>(
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let (launch, bus) = cli.node.start("recorder").map_err(anyhow::Error::msg)?;
-    let topics = recorded_topics(launch.splices());
+    let filters: Vec<FilterName> = launch.filters().into_iter().map(|(f, _)| f).collect();
+    let topics = recorded_topics(launch.splices(), launch.smoothes(), &filters);
     let t = &topics;
     let e = qos::EVENT_BUFFER;
     let end = |m: wire::EndOfStream| Message::End(m);
@@ -100,28 +101,30 @@ fn main() -> anyhow::Result<()> {
     let mut ends = vec![
         tap(&bus, t, Topic::End(Stream::Gyro), e, end)?,
         tap(&bus, t, Topic::End(Stream::Star), e, end)?,
-        tap(&bus, t, Topic::End(Stream::AttitudeEkf), e, end)?,
-        tap(&bus, t, Topic::End(Stream::AttitudeSmoothed), e, end)?,
     ];
     let mut data = vec![
         tap(&bus, t, Topic::Gyro, qos::GYRO_BUFFER, Message::Gyro)?,
         tap(&bus, t, Topic::Star, qos::STAR_BUFFER, Message::Star)?,
         tap(&bus, t, Topic::Watermark(Stream::Star), e, mark)?,
-        tap(
-            &bus,
-            t,
-            Topic::AttitudeEkf,
-            qos::ATTITUDE_BUFFER,
-            Message::Estimate,
-        )?,
-        tap(
-            &bus,
-            t,
-            Topic::AttitudeSmoothed,
-            qos::ATTITUDE_BUFFER,
-            Message::Estimate,
-        )?,
     ];
+    let mut estimates: Vec<Stream> = filters.iter().map(|f| Stream::Filter(*f)).collect();
+    if launch.smoothes() {
+        estimates.push(Stream::AttitudeSmoothed);
+    }
+    for stream in estimates {
+        let topic = match stream {
+            Stream::Filter(f) => Topic::Filter(f),
+            _ => Topic::AttitudeSmoothed,
+        };
+        ends.push(tap(&bus, t, Topic::End(stream), e, end)?);
+        data.push(tap(
+            &bus,
+            t,
+            topic,
+            qos::ATTITUDE_BUFFER,
+            Message::Estimate,
+        )?);
+    }
     if launch.splices() {
         ends.push(tap(&bus, t, Topic::End(Stream::Gap), e, end)?);
         ends.push(tap(&bus, t, Topic::End(Stream::Splice), e, end)?);

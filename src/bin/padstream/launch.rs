@@ -125,6 +125,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // A missing or bad input is found here, once, before any node starts.
     let checked = padstream::nodes::one_process::check_source(&launch)?;
     tracing::info!(inputs = %checked, "inputs checked");
+    let tuning = TuningFile::write(&launch)?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -214,6 +215,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             input_ns: input_ns.clone(),
             launched: started,
             created_unix_s,
+            tuning_file: &tuning.0,
         };
         let last = recoveries.last().map(|r| r.pipeline_time_s);
         let failed_at = recoveries.last().map_or(0.0, |r| r.wall_time_s);
@@ -505,4 +507,30 @@ fn report_latency(
     std::fs::write(&path, serde_json::to_string_pretty(&stats)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
+}
+
+/// The run's resolved filter tuning in a file of the launcher's, for external nodes
+/// (`--tuning FILE`); removed when the launch ends.
+struct TuningFile(std::path::PathBuf);
+
+impl TuningFile {
+    fn write(launch: &padstream::launch::Launch) -> anyhow::Result<TuningFile> {
+        let values = padstream::nodes::one_process::launch_tuning(launch)?.values;
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        let path = std::env::temp_dir().join(format!(
+            "padstream-{}-{nanos}-tuning.json",
+            std::process::id()
+        ));
+        let text = serde_json::to_string_pretty(&values)? + "\n";
+        padstream::nodes::run_outputs::write_atomically(&path, &text)?;
+        Ok(TuningFile(path))
+    }
+}
+
+impl Drop for TuningFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
 }

@@ -96,6 +96,9 @@ pub struct Attempt<'a> {
     pub launched: Instant,
     /// When the launch started, s since the UNIX epoch: the product's creation date.
     pub created_unix_s: u64,
+    /// The run's resolved filter tuning (JSON, `FilterTuning`), given to external nodes as
+    /// `--tuning FILE`: a plug-in filters with the values padstream's own filter would.
+    pub tuning_file: &'a Path,
 }
 
 fn binary(kind: NodeKind) -> &'static str {
@@ -142,12 +145,23 @@ fn program(node: &NodeSpec) -> anyhow::Result<PathBuf> {
         }
         return Ok(path);
     }
-    std::env::var_os("PATH")
-        .iter()
-        .flat_map(std::env::split_paths)
-        .map(|dir| dir.join(name))
+    // A bare name: padstream's own plug-ins (the template) beside its binaries, then the
+    // PATH.
+    let beside = locate(name).ok().into_iter();
+    beside
+        .chain(
+            std::env::var_os("PATH")
+                .iter()
+                .flat_map(std::env::split_paths)
+                .map(|dir| dir.join(name)),
+        )
         .find(|p| p.is_file())
-        .with_context(|| format!("node `{}`: `{name}` is not on the PATH", node.name))
+        .with_context(|| {
+            format!(
+                "node `{}`: `{name}` is neither beside padstream nor on the PATH",
+                node.name
+            )
+        })
 }
 
 /// The service binaries live beside this one (cargo builds the workspace's binaries into one
@@ -193,12 +207,20 @@ impl Attempt<'_> {
             .arg(self.launch_file)
             .arg("--prefix")
             .arg(self.prefix.as_str())
+            .arg("--name")
+            .arg(&node.name)
             .arg("--consumers")
             .arg(consumers(node, self.nodes).to_string())
             .arg("--stall-timeout")
             .arg(patience.as_secs_f64().to_string())
             .args(&node.args)
             .args(&self.common_args)
+            .args(
+                (node.kind == NodeKind::External)
+                    .then_some(["--tuning".as_ref(), self.tuning_file.as_os_str()])
+                    .into_iter()
+                    .flatten(),
+            )
             .env(
                 padstream::nodes::supervision::LAUNCHER_PID_ENV,
                 std::process::id().to_string(),
