@@ -3,10 +3,15 @@
 //! `ekf15_propagate` and `ekf15_update` time one 15-state step (a 0.1 s propagation; a star
 //! update); `ekf15_one_day` runs the 15-state EKF over the merged events of the one-day
 //! scenario (864 000 gyro samples, ~86 000 star frames); `ekf6_one_day` the same for 6 states;
-//! `rts15_one_orbit` and `batch15_one_orbit` the smoother and the batch over its first orbit.
+//! `rts15_one_orbit` and `batch15_one_orbit` the smoother and the batch over its first orbit;
+//! `adaptive_one_day` the adaptive filter over the same day (quiet pointing: 6 states after its
+//! first 600 s). `rtw_scan/ekf15` and `rtw_scan/adaptive` run both over the RTW-like scan
+//! (`rtw_scan_hrg`: 7000 s, the scan 5800 s of it; the adaptive filter runs 15 states for
+//! 6067 s).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
+use padstream::estimators::adaptive::{AdaptiveConfig, AdaptiveStream};
 use padstream::estimators::batch::{BatchSettings, batch};
 use padstream::estimators::ekf::{Ekf, run_ekf};
 use padstream::estimators::events::merge;
@@ -63,6 +68,34 @@ fn bench(c: &mut Criterion) {
     group.bench_function("batch15_one_orbit", |b| {
         b.iter(|| {
             batch::<C15, 15>(orbit, &tuning, &BatchSettings::default()).map(|r| r.estimates.len())
+        })
+    });
+    group.bench_function("adaptive_one_day", |b| {
+        b.iter(|| {
+            let mut f = AdaptiveStream::new(tuning, AdaptiveConfig::default());
+            let mut out = Vec::with_capacity(data.gyro.len());
+            f.process(&events, &mut out).map(|()| out.len())
+        })
+    });
+    group.finish();
+
+    let rtw = Scenario::from_file("launch/scenarios/rtw_scan_hrg.toml".as_ref()).expect("rtw");
+    let data = Simulation::new(rtw.sim_config().expect("valid")).collect_all();
+    let (events, _) = merge(&data.gyro, &data.stars).expect("ordered");
+    let tuning = FilterTuning {
+        noise: rtw.gyro.noise,
+        ..FilterTuning::default()
+    };
+    let mut group = c.benchmark_group("rtw_scan");
+    group.sample_size(10);
+    group.bench_function("ekf15", |b| {
+        b.iter(|| run_ekf::<C15>(&events, tuning).map(|r| r.estimates.len()))
+    });
+    group.bench_function("adaptive", |b| {
+        b.iter(|| {
+            let mut f = AdaptiveStream::new(tuning, AdaptiveConfig::default());
+            let mut out = Vec::with_capacity(data.gyro.len());
+            f.process(&events, &mut out).map(|()| out.len())
         })
     });
     group.finish();

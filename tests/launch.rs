@@ -53,9 +53,14 @@ const GOALS: [(&str, f64); 3] = [
 ];
 
 /// Launch files with a plug-in filter, or several filters: they run only through the
-/// processes (tests/plugin.rs runs plugin_template and side_by_side, tests/plugin_python.rs
+/// processes (tests/plugin.rs runs adaptive, plugin_template and side_by_side, tests/plugin_python.rs
 /// plugin_python); offline refuses them, saying why.
-const LAUNCHED_ONLY: [&str; 3] = ["plugin_python", "plugin_template", "side_by_side"];
+const LAUNCHED_ONLY: [&str; 4] = [
+    "adaptive",
+    "plugin_python",
+    "plugin_template",
+    "side_by_side",
+];
 
 #[test]
 fn every_launch_file_runs_offline() {

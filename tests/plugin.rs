@@ -405,3 +405,66 @@ fn a_crashed_optional_filter_is_let_go_and_its_epochs_flagged() {
     assert!(src[..30_000].iter().all(|s| s == "ekf" || s == "starless"));
     assert!(src[30_000..].iter().all(|s| s == "degraded:failed"));
 }
+
+/// The adaptive filter as a plug-in (launch/adaptive.toml: primary, with padstream's EKF15
+/// and EKF6 beside it on the RTW scan): its rows are the library's adaptive filter on the same
+/// data, bit for bit, it switches to 6 states after the scan, and it points within 5 % of the EKF15 (issue 17, item 4;
+/// tests/adaptive.rs holds it to that over three seeds of three scenarios).
+#[test]
+fn the_adaptive_plugin_is_the_library_filter() {
+    use padstream::estimators::adaptive::{AdaptiveConfig, AdaptiveStream};
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let file = Path::new("launch/adaptive.toml");
+    launched(file, &run, "max");
+    let launch = padstream::launch::Launch::from_file(file).unwrap();
+    let tuning = padstream::nodes::one_process::launch_tuning(&launch)
+        .unwrap()
+        .values;
+    let (data, _, _) = padstream::nodes::one_process::load_source_reported(&launch).unwrap();
+    let (events, _) = padstream::estimators::events::merge(&data.gyro, &data.stars).unwrap();
+    let mut adaptive = AdaptiveStream::new(tuning, AdaptiveConfig::default());
+    let mut rows = Vec::new();
+    adaptive.process(&events, &mut rows).unwrap();
+    let streamed: Vec<Vec<f64>> = data_lines(&run.join("quicklook.csv"))
+        .iter()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .skip(1)
+                .take(4)
+                .map(|v| v.parse().unwrap())
+                .collect()
+        })
+        .collect();
+    assert_eq!(streamed.len(), rows.len());
+    for (s, e) in streamed.iter().zip(&rows) {
+        assert_eq!(
+            s[..],
+            padstream::attitude::to_wire(&e.attitude)[..],
+            "{:?}",
+            e.time
+        );
+    }
+    let s = summary(&run);
+    assert_eq!(
+        s["nodes"]["adaptive"]["switches"],
+        adaptive.switches.len(),
+        "{}",
+        s["nodes"]
+    );
+    // 15 states through the scan (0 to 5800 s) and the dwell, 6 in the quiet 1200 s after.
+    assert_eq!(adaptive.switches.len(), 1, "{:?}", adaptive.switches);
+    assert_eq!(adaptive.states(), Some(6));
+    let pointing = |f: &str| {
+        s["filters"][f]["metrics"]["whole"]["pointing_arcsec"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(
+        pointing("adaptive") <= 1.05 * pointing("ekf15"),
+        "adaptive {} vs ekf15 {}",
+        pointing("adaptive"),
+        pointing("ekf15")
+    );
+}

@@ -100,6 +100,34 @@ impl<const C: usize> Ekf<C> {
         }
     }
 
+    /// A filter in the given state (a hand-over from another filter: the adaptive filter's
+    /// switches); the calibration's initial sigmas, the scale of
+    /// [`Ekf::observability`], are the tuning's.
+    pub fn from_parts(
+        time: MissionTime,
+        attitude: Quat,
+        calibration: Calibration<C>,
+        covariance: Covariance<C>,
+        tuning: FilterTuning,
+    ) -> Self {
+        let mut initial_calibration_sigma = SVector::<f64, C>::zeros();
+        for i in 0..C {
+            initial_calibration_sigma[i] = if i < 3 {
+                tuning.initial_bias_sigma
+            } else {
+                tuning.initial_calibration_sigma
+            };
+        }
+        Ekf {
+            time,
+            attitude,
+            calibration,
+            covariance,
+            initial_calibration_sigma,
+            tuning,
+        }
+    }
+
     /// The filter's current time.
     pub fn time(&self) -> MissionTime {
         self.time

@@ -6,6 +6,7 @@
 //! parameter `C`, the number of calibration states: 3 (gyro bias: the 6-state filter) or 12
 //! (bias, three scale factors, six misalignments: the 15-state filter).
 
+pub mod adaptive;
 pub mod batch;
 pub mod ekf;
 pub mod events;

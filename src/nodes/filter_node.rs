@@ -136,6 +136,13 @@ impl<const C: usize> FilterNode<C> {
         self.merger.close_stars();
     }
 
+    /// Appends the merged events that are final to `out`, without running the node's own
+    /// filter: the validated, watermark-merged input of another filter (the adaptive
+    /// plug-in's).
+    pub fn drain_events(&mut self, out: &mut Vec<Event>) -> Result<(), EstimateError> {
+        self.merger.drain(out)
+    }
+
     /// Appends the estimates that are final to `out`.
     pub fn poll(&mut self, out: &mut Vec<Estimate>) -> Result<(), EstimateError> {
         self.events.clear();
