@@ -1,5 +1,6 @@
 //! PNG plots of a run: attitude errors with their 1σ/3σ bands and the starless intervals
-//! shaded, and the calibration estimates against the filter target M*.
+//! shaded, several estimates' errors together (the filters of a run side by side), and the
+//! calibration estimates against the filter target M*.
 //!
 //! People read such runs by looking; `padstream plot` writes these pictures. Fonts are
 //! embedded (DejaVu Sans), so nothing is needed from the system.
@@ -7,7 +8,7 @@
 use std::path::Path;
 use std::sync::Once;
 
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, Vector3};
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
@@ -410,5 +411,87 @@ pub fn power_spectrum(
             .map_err(|x| err(x.to_string()))?;
     }
     legend(&mut chart).map_err(|x| err(x.to_string()))?;
+    root.present().map_err(|x| err(x.to_string()))
+}
+
+/// Mission time (s) and the attitude error about body x, y, z (arcsec) at it.
+type TimedError = (f64, Vector3<f64>);
+
+/// Draws the per-axis attitude errors (arcsec) of several estimates of one run against
+/// `truth`, one line each in its own colour (named in the legend: the filters of a run side by
+/// side, its quicklook against its product), with the `gaps` shaded, to `file`.
+pub fn compare_errors(
+    file: &Path,
+    title: &str,
+    runs: &[(String, Vec<Estimate>)],
+    truth: &[TruthSample],
+    gaps: &[StarlessInterval],
+) -> Result<(), PlotError> {
+    fonts();
+    let err = draw_err(file);
+    let series: Vec<(String, Vec<TimedError>)> = runs
+        .iter()
+        .map(|(name, est)| {
+            let e = errors(est, truth);
+            let k = stride(e.len());
+            let pts = e
+                .iter()
+                .step_by(k)
+                .map(|(t, d, _)| (t.as_secs_f64(), d / ARCSEC))
+                .collect();
+            (name.clone(), pts)
+        })
+        .collect();
+    let all = || series.iter().flat_map(|(_, p)| p.iter());
+    if all().next().is_none() {
+        return Err(PlotError::NoData(
+            "no estimate has a truth sample at its epoch",
+        ));
+    }
+    let t0 = all().map(|p| p.0).fold(f64::INFINITY, f64::min);
+    let t1 = all()
+        .map(|p| p.0)
+        .fold(f64::NEG_INFINITY, f64::max)
+        .max(t0 + 1.0);
+    let root = BitMapBackend::new(file, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| err(x.to_string()))?;
+    let root = root
+        .titled(title, ("sans-serif", 26))
+        .map_err(|x| err(x.to_string()))?;
+    let panels = root.split_evenly((3, 1));
+    for (axis, (area, name)) in panels
+        .iter()
+        .zip(["roll (x)", "pitch (y)", "yaw (z)"])
+        .enumerate()
+    {
+        let mut extent = all().map(|p| p.1[axis].abs()).fold(0.0_f64, f64::max);
+        if !extent.is_finite() || extent <= 0.0 {
+            extent = 1.0;
+        }
+        let y = 1.1 * extent;
+        let mut chart = panel(area, &format!("{name} error, arcsec"), (t0, t1), y)
+            .map_err(|x| err(x.to_string()))?;
+        let shade = RGBColor(255, 170, 60).mix(0.25).filled();
+        chart
+            .draw_series(gaps.iter().map(|g| {
+                Rectangle::new(
+                    [(g.start.as_secs_f64(), -y), (g.end.as_secs_f64(), y)],
+                    shade,
+                )
+            }))
+            .map_err(|x| err(x.to_string()))?;
+        for (i, (label, pts)) in series.iter().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            chart
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|(t, d)| (*t, d[axis])),
+                    color.stroke_width(1),
+                ))
+                .map_err(|x| err(x.to_string()))?
+                .label(label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
+        }
+        legend(&mut chart).map_err(|x| err(x.to_string()))?;
+    }
     root.present().map_err(|x| err(x.to_string()))
 }

@@ -162,6 +162,34 @@ fn estimate_evaluate_and_plot_a_spliced_run() {
         // A blank canvas compresses to a few kB; curves, bands and text do not.
         assert!(png.len() > 30_000, "{name}: {} bytes", png.len());
     }
+    // Two estimates together: one picture of both (the filters of a run side by side).
+    ok(padstream(&[
+        "plot",
+        "--data",
+        d,
+        "--estimate",
+        ekf.to_str().unwrap(),
+        "--estimate",
+        spliced.to_str().unwrap(),
+        "--out",
+        plots.to_str().unwrap(),
+    ]));
+    let png = std::fs::read(plots.join("compare_errors.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    assert!(
+        png.len() > 30_000,
+        "compare_errors.png: {} bytes",
+        png.len()
+    );
+    // A directory that is not a run says so.
+    let o = padstream(&["plot", "--data", d, "--run", d]);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr)
+            .contains("no quicklook.csv, quicklook-*.csv or product.csv"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 #[test]

@@ -468,3 +468,45 @@ fn the_adaptive_plugin_is_the_library_filter() {
         pointing("ekf15")
     );
 }
+
+/// An optional filter that hangs (alive, heartbeat going, taking nothing): the launcher names
+/// it stalled, kills it after the stall timeout and lets it go; the product flags its epochs
+/// left `degraded:failed` once its heartbeat stopped; the run completes with the primary's
+/// product untouched.
+#[test]
+fn a_hung_optional_filter_is_stopped_let_go_and_its_epochs_flagged() {
+    let tmp = tempfile::tempdir().unwrap();
+    let alone = tmp.path().join("alone");
+    offline(Path::new("launch/default.toml"), &alone);
+    let node = faulty_node("faulty", &["hang@3000"], "optional = true\n");
+    let scenarios = std::path::absolute("launch/scenarios").unwrap();
+    let text = std::fs::read_to_string("launch/default.toml")
+        .unwrap()
+        .replace("\"scenarios/", &format!("\"{}/", scenarios.display()))
+        .replace("[gaps]", "[product]\nprimary = \"ekf\"\n\n[gaps]")
+        .replace("stall_timeout = 10.0", "stall_timeout = 2.0")
+        + "\n"
+        + &node;
+    let launch = tmp.path().join("side.toml");
+    std::fs::write(&launch, text).unwrap();
+    let run = tmp.path().join("run");
+    let o = common::launch_output(&launch, &run, &["--speed", "max"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("node `faulty` stalled"), "{stderr}");
+    assert!(data_lines(&run.join("product.csv")) == data_lines(&alone.join("product.csv")));
+    let s = summary(&run);
+    let n = s["gyro_samples"].as_u64().unwrap() as usize;
+    let lost = &s["supervision"]["lost_optional_nodes"][0];
+    assert_eq!(lost["node"], "faulty", "{}", s["supervision"]);
+    assert!(
+        lost["cause"].as_str().unwrap().contains("stalled"),
+        "{lost}"
+    );
+    let src = sources(&run.join("quicklook-faulty.csv"));
+    assert_eq!(src.len(), n);
+    // It hung before publishing the row of 3000 s; every later epoch is flagged.
+    assert!(src[..30_000].iter().all(|s| s == "ekf" || s == "starless"));
+    assert!(src[30_000..].iter().all(|s| s == "degraded:failed"));
+    assert_eq!(s["filters"]["faulty"]["lost"]["failed"], n - 30_000);
+}

@@ -97,6 +97,8 @@ struct Watched {
     /// When it last said it was busy or blocked itself: its producers' wait counts from then,
     /// since a report is up to a heartbeat old when the excuse ends.
     excused_at: Option<Instant>,
+    /// When it exited (or was let go).
+    exited_at: Option<Instant>,
 }
 
 /// The health of a run's nodes.
@@ -119,6 +121,7 @@ impl Watch {
                     last: None,
                     blocked_since: None,
                     excused_at: None,
+                    exited_at: None,
                 })
                 .collect(),
         }
@@ -144,10 +147,13 @@ impl Watch {
         w.last = Some(r);
     }
 
-    /// Node `node` has exited: it is no longer watched.
-    pub fn exited(&mut self, node: usize) {
+    /// Node `node` has exited at `now` (or was stopped and let go): it is no longer watched,
+    /// and a producer still blocked on it gets [`WAITED_ON`] from then for its send to be
+    /// released (its dead port removed) before it is named itself.
+    pub fn exited(&mut self, node: usize, now: Instant) {
         if let Some(w) = self.nodes.get_mut(node) {
             w.running = false;
+            w.exited_at = Some(now);
         }
     }
 
@@ -186,10 +192,8 @@ impl Watch {
             if waited <= WAITED_ON || b.foreign {
                 continue;
             }
-            let consumer = self
-                .nodes
-                .iter()
-                .position(|c| c.running && c.name == b.consumer);
+            let named = self.nodes.iter().position(|c| c.name == b.consumer);
+            let consumer = named.filter(|&c| self.nodes[c].running);
             // A consumer that is busy, or itself waits on its own consumer, is not the stuck
             // one: the blame goes down the pipeline to the node that takes nothing.
             let excused = consumer
@@ -199,9 +203,15 @@ impl Watch {
             let since = consumer
                 .and_then(|c| self.nodes[c].excused_at)
                 .map_or(since, |e| e.max(since));
+            // A consumer of the run that has gone (an optional node let go): the producer's
+            // wait counts from then.
+            let since = named
+                .and_then(|c| self.nodes[c].exited_at)
+                .map_or(since, |e| e.max(since));
             match consumer {
                 Some(_) if excused => {}
                 Some(_) if now.saturating_duration_since(since) <= WAITED_ON => {}
+                None if now.saturating_duration_since(since) <= WAITED_ON => {}
                 Some(c) => add(Stall {
                     node: c,
                     since,
@@ -212,16 +222,21 @@ impl Watch {
                         waited.as_secs_f64()
                     ),
                 }),
-                // A consumer that is not one of the run's nodes: the producer is the one stuck.
+                // A consumer that is not one of the run's nodes, or is gone: the producer is
+                // the one stuck.
                 None => add(Stall {
                     node: i,
                     since,
                     why: format!(
-                        "has waited {:.1} s to send on `{}` to `{}`, which is not a node of \
-                         the run",
+                        "has waited {:.1} s to send on `{}` to `{}`, {}",
                         waited.as_secs_f64(),
                         b.service,
-                        b.consumer
+                        b.consumer,
+                        if named.is_some() {
+                            "which has gone"
+                        } else {
+                            "which is not a node of the run"
+                        }
                     ),
                 }),
             }
@@ -291,8 +306,41 @@ mod tests {
             "{}",
             s[0].why
         );
-        w.exited(1);
+        w.exited(1, t0);
         assert!(w.stalls(t2).is_empty());
+    }
+
+    /// A producer still blocked on a consumer the run let go is given `WAITED_ON` from the
+    /// consumer's exit for its send to be released, then named itself.
+    #[test]
+    fn a_producer_blocked_on_a_node_let_go_gets_time_to_be_released() {
+        let t0 = Instant::now();
+        let mut w = Watch::new(&names(), t0);
+        let step = Duration::from_millis(250);
+        for k in 0..=8 {
+            let t = t0 + step * k;
+            w.report(0, report("gyro-replay", Some(("r/gyro", "ekf")), false), t);
+            w.report(2, report("product", None, false), t);
+        }
+        // The ekf, silent, is let go at 2 s; the replay is still blocked on it.
+        let gone = t0 + step * 8;
+        w.exited(1, gone);
+        for k in 9..=20 {
+            let t = t0 + step * k;
+            w.report(0, report("gyro-replay", Some(("r/gyro", "ekf")), false), t);
+            w.report(2, report("product", None, false), t);
+            let stalls = w.stalls(t);
+            if t.saturating_duration_since(gone) <= WAITED_ON {
+                assert!(stalls.is_empty(), "{k}: {stalls:?}");
+            } else {
+                assert_eq!(stalls.len(), 1, "{k}: {stalls:?}");
+                assert_eq!(stalls[0].node, 0);
+                assert!(
+                    stalls[0].why.contains("to `ekf`, which has gone"),
+                    "{stalls:?}"
+                );
+            }
+        }
     }
 
     /// A producer blocked on a consumer's full queue names the consumer after `WAITED_ON`,

@@ -260,15 +260,49 @@ pub fn run_evaluate(args: EvaluateArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A run directory's estimate files: `quicklook.csv`, every `quicklook-<name>.csv` (sorted),
+/// `product.csv`; the ones it has.
+fn run_estimates(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut others: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading the run directory {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("quicklook-") && n.ends_with(".csv"))
+        })
+        .collect();
+    others.sort();
+    let mut files: Vec<PathBuf> = [dir.join("quicklook.csv")]
+        .into_iter()
+        .chain(others)
+        .chain([dir.join("product.csv")])
+        .filter(|p| p.is_file())
+        .collect();
+    if files.is_empty() {
+        bail!(
+            "{}: no quicklook.csv, quicklook-*.csv or product.csv (a run directory?)",
+            dir.display()
+        );
+    }
+    files.dedup();
+    Ok(files)
+}
+
 /// Arguments of `padstream plot`.
 #[derive(Debug, clap::Args)]
 pub struct PlotArgs {
     /// Telemetry directory with truth.csv (and starless.csv).
     #[arg(long)]
     data: PathBuf,
-    /// The product to plot (padstream-attitude/1).
+    /// The product to plot (padstream-attitude/1); given more than once, their errors are
+    /// drawn together (`compare_errors.png`).
     #[arg(long)]
-    estimate: PathBuf,
+    estimate: Vec<PathBuf>,
+    /// A run's output directory: its quicklook (the primary filter's), every other filter's
+    /// (`quicklook-<name>.csv`) and its product drawn together (`<dir name>_filters_errors.png`).
+    #[arg(long)]
+    run: Option<PathBuf>,
     /// Output directory for <name>_errors.png and <name>_calibration.png (default: DATA).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -282,17 +316,43 @@ pub fn run_plot(args: PlotArgs) -> anyhow::Result<()> {
             args.data.display()
         );
     };
-    let rows = read_csv::<ProductRow>(&args.estimate, DEFAULT_MAX_RECORD_BYTES)?.records;
-    let est: Vec<_> = rows.iter().map(|r| r.estimate).collect();
-    let name = args
-        .estimate
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "estimate".into());
-    let out = args.out.unwrap_or_else(|| args.data.clone());
+    let mut files = args.estimate.clone();
+    if let Some(dir) = &args.run {
+        files.extend(run_estimates(dir)?);
+    }
+    let out = args.out.clone().unwrap_or_else(|| args.data.clone());
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let errors_png = out.join(format!("{name}_errors.png"));
     let gaps = data.starless.unwrap_or_default();
+    let stem = |f: &Path| {
+        f.file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "estimate".into())
+    };
+    let read = |f: &Path| -> anyhow::Result<Vec<padstream::estimators::Estimate>> {
+        let rows = read_csv::<ProductRow>(f, DEFAULT_MAX_RECORD_BYTES)?.records;
+        Ok(rows.iter().map(|r| r.estimate).collect())
+    };
+    let single = match files.as_slice() {
+        [] => bail!("nothing to plot: give --estimate FILE (one or more) or --run DIR"),
+        [one] if args.run.is_none() => one.clone(),
+        many => {
+            let runs = many
+                .iter()
+                .map(|f| Ok((stem(f), read(f)?)))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let name = match &args.run {
+                Some(dir) => format!("{}_filters", stem(dir)),
+                None => "compare".into(),
+            };
+            let png = out.join(format!("{name}_errors.png"));
+            padstream::plot::compare_errors(&png, &name, &runs, &truth, &gaps)?;
+            tracing::info!(file = %png.display(), estimates = runs.len(), "attitude errors plotted together");
+            return Ok(());
+        }
+    };
+    let est = read(&single)?;
+    let name = stem(&single);
+    let errors_png = out.join(format!("{name}_errors.png"));
     padstream::plot::attitude_errors(&errors_png, &name, &est, &truth, &gaps)?;
     tracing::info!(file = %errors_png.display(), "attitude errors plotted");
     if let Some(c) = data.true_calibration {

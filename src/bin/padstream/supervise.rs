@@ -331,7 +331,7 @@ impl Attempt<'_> {
                     continue;
                 };
                 r.exit = Some(status.code());
-                watch.exited(i);
+                watch.exited(i, Instant::now());
                 if status.success() {
                     continue;
                 }
@@ -361,7 +361,7 @@ impl Attempt<'_> {
                 // A stopped or hung process is past asking: it is killed.
                 let _ = r.child.start_kill();
                 r.exit = Some(r.child.wait().await.ok().and_then(|s| s.code()));
-                watch.exited(stall.node);
+                watch.exited(stall.node, Instant::now());
                 if r.spec.optional {
                     self.let_go(&r.spec, &cause, lost);
                 } else if failure.is_none() {
