@@ -85,6 +85,18 @@ fn panel<'a, 'b>(
     Ok(chart)
 }
 
+/// The starless intervals of a panel of half-height `y`, shaded.
+fn shade_gaps(chart: &mut Chart<'_, '_>, gaps: &[StarlessInterval], y: f64) -> DrawResult<()> {
+    let shade = RGBColor(255, 170, 60).mix(0.25).filled();
+    chart.draw_series(gaps.iter().map(|g| {
+        Rectangle::new(
+            [(g.start.as_secs_f64(), -y), (g.end.as_secs_f64(), y)],
+            shade,
+        )
+    }))?;
+    Ok(())
+}
+
 fn legend<'a, 'b: 'a, C: plotters::coord::CoordTranslate>(
     chart: &mut ChartContext<'a, BitMapBackend<'b>, C>,
 ) -> DrawResult<()> {
@@ -141,15 +153,7 @@ pub fn attitude_errors(
         let y = 1.1 * extent;
         let mut chart = panel(area, &format!("{name} error, arcsec"), (t0, t1), y)
             .map_err(|x| err(x.to_string()))?;
-        let shade = RGBColor(255, 170, 60).mix(0.25).filled();
-        chart
-            .draw_series(gaps.iter().map(|g| {
-                Rectangle::new(
-                    [(g.start.as_secs_f64(), -y), (g.end.as_secs_f64(), y)],
-                    shade,
-                )
-            }))
-            .map_err(|x| err(x.to_string()))?;
+        shade_gaps(&mut chart, gaps, y).map_err(|x| err(x.to_string()))?;
         for (n, color) in [
             (3.0, RGBColor(190, 210, 240)),
             (1.0, RGBColor(120, 160, 220)),
@@ -471,15 +475,7 @@ pub fn compare_errors(
         let y = 1.1 * extent;
         let mut chart = panel(area, &format!("{name} error, arcsec"), (t0, t1), y)
             .map_err(|x| err(x.to_string()))?;
-        let shade = RGBColor(255, 170, 60).mix(0.25).filled();
-        chart
-            .draw_series(gaps.iter().map(|g| {
-                Rectangle::new(
-                    [(g.start.as_secs_f64(), -y), (g.end.as_secs_f64(), y)],
-                    shade,
-                )
-            }))
-            .map_err(|x| err(x.to_string()))?;
+        shade_gaps(&mut chart, gaps, y).map_err(|x| err(x.to_string()))?;
         for (i, (label, pts)) in series.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
             chart

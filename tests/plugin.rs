@@ -193,6 +193,22 @@ fn faulty_node(name: &str, faults: &[&str], extra: &str) -> String {
     )
 }
 
+/// launch/default.toml in `dir` with `node` beside its ekf (the primary filter) and, if given,
+/// `stall` in place of its `[supervision]` stall timeout line.
+fn beside_the_ekf(dir: &Path, node: &str, stall: &str) -> PathBuf {
+    let scenarios = std::path::absolute("launch/scenarios").unwrap();
+    let mut text = std::fs::read_to_string("launch/default.toml")
+        .unwrap()
+        .replace("\"scenarios/", &format!("\"{}/", scenarios.display()))
+        .replace("[gaps]", "[product]\nprimary = \"ekf\"\n\n[gaps]");
+    if !stall.is_empty() {
+        text = text.replace("stall_timeout = 10.0", stall);
+    }
+    let launch = dir.join("side.toml");
+    std::fs::write(&launch, text + "\n" + node).unwrap();
+    launch
+}
+
 /// The `source` column of every data row of a product-format file, by epoch index.
 fn sources(path: &Path) -> Vec<String> {
     data_lines(path)
@@ -375,15 +391,7 @@ fn a_crashed_optional_filter_is_let_go_and_its_epochs_flagged() {
     let alone = tmp.path().join("alone");
     offline(Path::new("launch/default.toml"), &alone);
     let node = faulty_node("faulty", &["crash@3000"], "optional = true\n");
-    let scenarios = std::path::absolute("launch/scenarios").unwrap();
-    let text = std::fs::read_to_string("launch/default.toml")
-        .unwrap()
-        .replace("\"scenarios/", &format!("\"{}/", scenarios.display()))
-        .replace("[gaps]", "[product]\nprimary = \"ekf\"\n\n[gaps]")
-        + "\n"
-        + &node;
-    let launch = tmp.path().join("side.toml");
-    std::fs::write(&launch, text).unwrap();
+    let launch = beside_the_ekf(tmp.path(), &node, "");
     let run = tmp.path().join("run");
     launched(&launch, &run, "max");
     assert!(data_lines(&run.join("product.csv")) == data_lines(&alone.join("product.csv")));
@@ -409,7 +417,7 @@ fn a_crashed_optional_filter_is_let_go_and_its_epochs_flagged() {
 /// The adaptive filter as a plug-in (launch/adaptive.toml: primary, with padstream's EKF15
 /// and EKF6 beside it on the RTW scan): its rows are the library's adaptive filter on the same
 /// data, bit for bit, it switches to 6 states after the scan, and it points within 5 % of the EKF15 (issue 17, item 4;
-/// tests/adaptive.rs holds it to that over three seeds of three scenarios).
+/// tests/estimators.rs holds it to that over three seeds of three scenarios).
 #[test]
 fn the_adaptive_plugin_is_the_library_filter() {
     use padstream::estimators::adaptive::{AdaptiveConfig, AdaptiveStream};
@@ -479,16 +487,7 @@ fn a_hung_optional_filter_is_stopped_let_go_and_its_epochs_flagged() {
     let alone = tmp.path().join("alone");
     offline(Path::new("launch/default.toml"), &alone);
     let node = faulty_node("faulty", &["hang@3000"], "optional = true\n");
-    let scenarios = std::path::absolute("launch/scenarios").unwrap();
-    let text = std::fs::read_to_string("launch/default.toml")
-        .unwrap()
-        .replace("\"scenarios/", &format!("\"{}/", scenarios.display()))
-        .replace("[gaps]", "[product]\nprimary = \"ekf\"\n\n[gaps]")
-        .replace("stall_timeout = 10.0", "stall_timeout = 2.0")
-        + "\n"
-        + &node;
-    let launch = tmp.path().join("side.toml");
-    std::fs::write(&launch, text).unwrap();
+    let launch = beside_the_ekf(tmp.path(), &node, "stall_timeout = 2.0");
     let run = tmp.path().join("run");
     let o = common::launch_output(&launch, &run, &["--speed", "max"]);
     let stderr = String::from_utf8_lossy(&o.stderr);

@@ -79,14 +79,7 @@ impl<const C: usize> Ekf<C> {
         let attitude_sigma = tuning
             .initial_attitude_sigma
             .map_or(star.sigma_rad, Vector3::repeat);
-        let mut sigma = SVector::<f64, C>::zeros();
-        for i in 0..C {
-            sigma[i] = if i < 3 {
-                tuning.initial_bias_sigma
-            } else {
-                tuning.initial_calibration_sigma
-            };
-        }
+        let sigma = initial_calibration_sigma::<C>(&tuning);
         Ekf {
             time,
             attitude: star.attitude,
@@ -110,20 +103,12 @@ impl<const C: usize> Ekf<C> {
         covariance: Covariance<C>,
         tuning: FilterTuning,
     ) -> Self {
-        let mut initial_calibration_sigma = SVector::<f64, C>::zeros();
-        for i in 0..C {
-            initial_calibration_sigma[i] = if i < 3 {
-                tuning.initial_bias_sigma
-            } else {
-                tuning.initial_calibration_sigma
-            };
-        }
         Ekf {
             time,
             attitude,
             calibration,
             covariance,
-            initial_calibration_sigma,
+            initial_calibration_sigma: initial_calibration_sigma::<C>(&tuning),
             tuning,
         }
     }
@@ -223,6 +208,18 @@ impl<const C: usize> Ekf<C> {
         }
         Observability { sigma_ratio }
     }
+}
+
+/// The tuning's initial 1-sigma of the calibration states: the bias's, then the scale
+/// factors' and misalignments'.
+fn initial_calibration_sigma<const C: usize>(tuning: &FilterTuning) -> SVector<f64, C> {
+    SVector::<f64, C>::from_fn(|i, _| {
+        if i < 3 {
+            tuning.initial_bias_sigma
+        } else {
+            tuning.initial_calibration_sigma
+        }
+    })
 }
 
 /// The multiplicative reset `q̂ ← normalize([δθ/2; 1]) ⊗ q̂` (algorithms.md §4).
