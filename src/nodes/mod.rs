@@ -11,6 +11,8 @@
 //! - [`definitive`]: the filter node's windowed smoother, the definitive product's rows.
 //! - [`filter_intake`]: a filter's stream checked by the product node (a plug-in is untrusted):
 //!   rejects counted by reason, epochs it did not deliver kept as flagged rows.
+//! - [`filter_stream`]: one filter's stream in the product node: checked, labelled, summarised,
+//!   written to its quicklook files.
 //! - [`quicklook`]: the filter's rows as the quicklook writes them, starless ones flagged.
 //! - [`gap_detector`]: starless intervals found from the star stream as it arrives.
 //! - [`splice_engine`]: the batch node's bounded buffers and splices on request.
@@ -27,6 +29,7 @@
 pub mod definitive;
 pub mod filter_intake;
 pub mod filter_node;
+pub mod filter_stream;
 pub mod gap_detector;
 pub mod latency;
 pub mod message_conversions;

@@ -14,19 +14,19 @@ use std::collections::{HashMap, VecDeque};
 use anyhow::Context;
 use padstream::launch::NodeKind;
 use padstream::nodes::filter_intake::FilterIntake;
+use padstream::nodes::filter_stream::{FilterStream, StreamState};
 use padstream::nodes::message_conversions::estimate_from_wire;
 use padstream::nodes::one_process::{launch_tuning, load_source_reported, source_epoch};
 use padstream::nodes::product_assembly::{ProductAssembler, SegmentBuilder};
 use padstream::nodes::product_files::ProductFiles;
-use padstream::nodes::quicklook::Quicklook;
 use padstream::nodes::run_outputs::GAPS_FILE;
-use padstream::nodes::run_summary::{SourceFacts, SummaryBuilder, filter_report};
+use padstream::nodes::run_summary::{SourceFacts, SummaryBuilder};
 use padstream::offline::{ProductRow, Source as RowSource};
 use padstream::time::MissionTime;
 use padstream_bus::args::NodeArgs;
 use padstream_bus::health::Liveness;
 use padstream_bus::{NodeCounters, Receiver, WaitSet};
-use padstream_messages::topics::{FilterName, Stream, Topic, qos};
+use padstream_messages::topics::{Stream, Topic, qos};
 use padstream_messages::wire::{self, gap_kind};
 
 #[derive(Parser)]
@@ -35,87 +35,38 @@ struct Cli {
     node: NodeArgs,
 }
 
-/// One filter's stream and what the product makes of it.
-struct FilterStream {
-    name: FilterName,
-    kind: &'static str,
-    intake: FilterIntake,
-    quicklook: Quicklook,
-    summary: SummaryBuilder,
-    files: ProductFiles,
-    done: bool,
-    /// Rows settled by the latest drain (its own, and flagged ones for epochs it failed).
-    rows: Vec<ProductRow>,
-}
-
-/// A filter's subscriptions (apart from [`FilterStream`]: the wait set borrows them).
+/// A filter's subscriptions (apart from its [`FilterStream`]: the wait set borrows them).
 struct FilterPorts {
     rx: Receiver<wire::AttitudeEstimate>,
     end: Receiver<wire::EndOfStream>,
 }
 
-/// At most this many rejections of one filter are logged one by one; all are counted.
-const LOGGED_REJECTIONS: u64 = 20;
-
-impl FilterStream {
-    /// Takes what the filter sent, the end marker first (what was sent before it is
-    /// queued): its rows, quicklook-labelled, in `self.rows`.
-    ///
-    /// `gone`: the filter's heartbeat stopped without an end of its stream (the launcher let
-    /// an optional filter go): what it sent is taken, and the epochs left are flagged.
-    fn drain(
-        &mut self,
-        p: &FilterPorts,
-        receipts: Option<&mut Vec<(i64, i64)>>,
+impl FilterPorts {
+    /// What the filter sent since the last call, its end marker first (what was sent
+    /// before it is queued), and whether it is `gone` (its heartbeat stopped): the batch and
+    /// the stream's state after it. `receipts` logs each message's wall-clock arrival.
+    fn receive(
+        &self,
+        done: bool,
         gone: bool,
-    ) -> anyhow::Result<bool> {
-        p.end.clear_wakeups();
-        p.rx.clear_wakeups();
-        let ending = !self.done && p.end.try_receive()?.is_some();
-        let mut settled = Vec::new();
-        let mut busy = false;
-        let mut receipts = receipts;
-        while let Some(m) = p.rx.try_receive()? {
-            busy = true;
+        batch: &mut Vec<wire::AttitudeEstimate>,
+        mut receipts: Option<&mut Vec<(i64, i64)>>,
+    ) -> anyhow::Result<StreamState> {
+        self.end.clear_wakeups();
+        self.rx.clear_wakeups();
+        let ending = !done && self.end.try_receive()?.is_some();
+        batch.clear();
+        while let Some(m) = self.rx.try_receive()? {
             if let Some(r) = receipts.as_deref_mut() {
                 r.push((m.time_ns, unix_ns()));
             }
-            if let Err(why) = self.intake.on_message(&m, &mut settled) {
-                let n = self.intake.rejected_total();
-                if n <= LOGGED_REJECTIONS {
-                    tracing::warn!(filter = %self.name, seq = m.seq, "rejected: {why}");
-                }
-                if n == LOGGED_REJECTIONS {
-                    tracing::warn!(filter = %self.name, "further rejections only counted");
-                }
-            }
+            batch.push(m);
         }
-        if ending {
-            self.intake.on_end(&mut settled);
-            self.done = true;
-            busy = true;
-        } else if gone && !self.done {
-            tracing::error!(filter = %self.name, "the filter is gone without ending its stream: its epochs left are flagged `degraded:failed`");
-            self.intake.on_failed(&mut settled);
-            self.done = true;
-            busy = true;
-        }
-        self.rows.clear();
-        for row in settled {
-            self.rows.push(match row.source {
-                RowSource::Lost(_) => row,
-                _ => self.quicklook.row(&row.estimate),
-            });
-        }
-        for row in &self.rows {
-            self.summary.on_row(row, &row.estimate, &[]);
-        }
-        self.files.push(&self.rows)?;
-        if !self.rows.is_empty() {
-            // A near-real-time consumer reads the growing file: it gets each batch at once.
-            self.files.flush()?;
-        }
-        Ok(busy)
+        Ok(match (ending, gone) {
+            (true, _) => StreamState::Ended,
+            (false, true) => StreamState::Gone,
+            (false, false) => StreamState::Open,
+        })
     }
 }
 
@@ -205,20 +156,19 @@ fn main() -> anyhow::Result<()> {
             ProductFiles::create_filter_quicklook(&out, &launch, &epoch, name.as_str())?
         };
         ports.push(FilterPorts { rx, end });
-        filters.push(FilterStream {
-            name,
-            kind: if node.kind == NodeKind::Ekf {
-                "ekf"
-            } else {
-                "external"
-            },
-            intake: FilterIntake::new(summary.epochs()),
-            quicklook: Quicklook::new(launch.splice.gaps.threshold_ns),
-            summary: summary.sibling(),
+        let kind = if node.kind == NodeKind::Ekf {
+            "ekf"
+        } else {
+            "external"
+        };
+        filters.push(FilterStream::new(
+            name.as_str(),
+            kind,
+            FilterIntake::new(summary.epochs()),
+            launch.splice.gaps.threshold_ns,
+            summary.sibling(),
             files,
-            done: false,
-            rows: Vec::new(),
-        });
+        ));
     }
 
     // The filter's estimates not yet matched with a definitive row of the same epoch: the
@@ -244,6 +194,7 @@ fn main() -> anyhow::Result<()> {
     let mut smoothed_done = !smoothes;
     let (mut gaps_done, mut chunks_done) = (sp.is_none(), sp.is_none());
     let mut receipts = Vec::new();
+    let mut batch = Vec::new();
     let mut progress = Progress::default();
     let mut segments: HashMap<u64, SegmentBuilder> = HashMap::new();
     // Wall clock of each gap: when the EKF rows reached its end (the pipeline's mission time
@@ -278,7 +229,7 @@ fn main() -> anyhow::Result<()> {
             // Stopped from outside (the launcher's grace period): what was released is
             // written out whole, and stays `*.partial`.
             for f in filters {
-                f.files.finish()?;
+                f.finish()?;
             }
             let rows = files.finish()?;
             anyhow::bail!("stopped by a signal: {rows} rows flushed, the product is partial");
@@ -352,7 +303,9 @@ fn main() -> anyhow::Result<()> {
             let gone = liveness
                 .silent_for(f.name.as_str())
                 .is_some_and(|d| d > patience);
-            busy |= f.drain(p, log, gone)?;
+            let state = p.receive(f.done, gone, &mut batch, log)?;
+            busy |= !batch.is_empty() || (state != StreamState::Open && !f.done);
+            f.take(&batch, state)?;
             if k > 0 {
                 continue;
             }
@@ -456,14 +409,13 @@ fn main() -> anyhow::Result<()> {
     let counters = with_filters(&counters, &filters);
     let mut reports = serde_json::Map::new();
     for f in &filters {
-        let report = filter_report(&f.summary, &f.intake, f.kind, f.name == primary);
-        reports.insert(f.name.to_string(), report);
+        reports.insert(f.name.clone(), f.report(f.name == primary.as_str()));
     }
     let quicklook = filters.remove(0);
     let quick_summary = quicklook.summary.clone();
-    quicklook.files.finish()?;
+    quicklook.finish()?;
     for f in filters {
-        f.files.finish()?;
+        f.finish()?;
     }
     let mut counters = counters;
     counters.published = files.finish()? as u64;
