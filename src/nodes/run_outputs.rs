@@ -93,31 +93,42 @@ pub fn write_atomically(path: &Path, text: &str) -> Result<(), OutputError> {
 /// into place (one the run did not write is removed: it was a previous run's), then `summary` is written as `summary.json` and any stale
 /// `summary.json.partial` of a failed attempt is removed. Returns the summary's path.
 pub fn commit(out: &Path, summary: &serde_json::Value) -> Result<PathBuf, OutputError> {
-    // The side-by-side filters' quicklooks first: the run's names are those it wrote.
+    // The side-by-side filters' quicklooks first: this run's are those of the filters its
+    // summary names beside the primary. Any other `quicklook-*` file is a previous run's —
+    // a completed one's filter this run lacks, or a failed one's partial — and goes: renamed
+    // into place it would pass for this run's.
+    let ours: Vec<String> = summary["filters"]
+        .as_object()
+        .into_iter()
+        .flatten()
+        .filter(|(_, f)| f["primary"] != true)
+        .flat_map(|(name, _)| {
+            let (csv, aem) = filter_quicklook_files(name);
+            [csv, aem]
+        })
+        .collect();
     let listed = std::fs::read_dir(out).map_err(io(out))?;
-    let mut filters = Vec::new();
+    let mut found = Vec::new();
     for entry in listed {
         let name = entry.map_err(io(out))?.file_name();
         let name = name.to_string_lossy();
         if name.starts_with(FILTER_QUICKLOOK_PREFIX) {
-            filters.push(name.into_owned());
+            found.push(name.into_owned());
         }
     }
-    filters.sort();
-    for name in &filters {
+    found.sort();
+    for name in &found {
         let path = out.join(name);
         match name.strip_suffix(PARTIAL_SUFFIX) {
-            Some(done) => {
+            Some(done) if ours.iter().any(|o| o == done) => {
                 std::fs::File::open(&path)
                     .and_then(|f| f.sync_all())
                     .map_err(io(&path))?;
                 std::fs::rename(&path, out.join(done)).map_err(io(&path))?;
             }
-            // A previous run's filter this run did not have.
-            None if !filters.contains(&format!("{name}{PARTIAL_SUFFIX}")) => {
-                std::fs::remove_file(&path).map_err(io(&path))?;
-            }
-            None => {}
+            // This run's, about to be replaced by its partial.
+            None if ours.iter().any(|o| o == name) => {}
+            _ => std::fs::remove_file(&path).map_err(io(&path))?,
         }
     }
     for name in COMMITTED_FILES {
@@ -197,15 +208,23 @@ mod tests {
         std::fs::write(partial(out, AEM_FILE), "new aem").unwrap();
         // The old run spliced, this one does not: its gaps are not this run's.
         std::fs::write(out.join(GAPS_FILE), "old gaps").unwrap();
-        // Side-by-side filters: `a` ran before and now, `b` only before.
+        // Side-by-side filters: `a` ran before and now, `b` only before, `c` in a failed run
+        // (its partial left behind), `p` is this run's primary (its quicklook.csv).
         let (a, _) = filter_quicklook_files("a");
         let (b, _) = filter_quicklook_files("b");
+        let (c, _) = filter_quicklook_files("c");
         std::fs::write(out.join(&a), "old a").unwrap();
         std::fs::write(out.join(&b), "old b").unwrap();
+        std::fs::write(partial(out, &c), "half of c").unwrap();
         std::fs::write(partial(out, &a), "new a").unwrap();
-        commit(out, &serde_json::json!({"complete": true})).unwrap();
+        let summary = serde_json::json!({
+            "complete": true,
+            "filters": {"p": {"primary": true}, "a": {"primary": false}},
+        });
+        commit(out, &summary).unwrap();
         assert_eq!(std::fs::read_to_string(out.join(&a)).unwrap(), "new a");
         assert!(!out.join(&b).exists() && !partial(out, &a).exists());
+        assert!(!out.join(&c).exists() && !partial(out, &c).exists());
         assert!(!out.join(GAPS_FILE).exists());
         assert_eq!(
             std::fs::read_to_string(out.join(PRODUCT_FILE)).unwrap(),
