@@ -491,3 +491,131 @@ pub fn compare_errors(
     }
     root.present().map_err(|x| err(x.to_string()))
 }
+
+/// One node's resident memory over one attempt: `(mission time s, MB)`.
+pub type MemorySeries = (String, u32, Vec<(f64, f64)>);
+
+/// Draws a soak's resident memory per node (MB) over mission time, one colour per node, the
+/// final attempt solid and earlier (faulted) attempts thin; the starless intervals `gaps`
+/// `(start s, end s)` shaded and each fault `(mission s, label)` a red line with its label,
+/// to `file`. The legend sits outside the data, on the right.
+pub fn soak_memory(
+    file: &Path,
+    title: &str,
+    series: &[MemorySeries],
+    gaps: &[(f64, f64)],
+    faults: &[(f64, String)],
+    span_s: f64,
+) -> Result<(), PlotError> {
+    fonts();
+    let err = draw_err(file);
+    let top = series
+        .iter()
+        .flat_map(|(_, _, p)| p.iter().map(|q| q.1))
+        .fold(0.0_f64, f64::max);
+    if top <= 0.0 {
+        return Err(PlotError::NoData("no memory sample"));
+    }
+    let last = series.iter().map(|s| s.1).max().unwrap_or(1);
+    let y1 = 1.15 * top;
+    let root = BitMapBackend::new(file, (1600, 900)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| err(x.to_string()))?;
+    let root = root
+        .titled(title, ("sans-serif", 24))
+        .map_err(|x| err(x.to_string()))?;
+    let (plot_area, key_area) = root.split_horizontally(1360);
+    let mut chart = ChartBuilder::on(&plot_area)
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..span_s.max(1.0), 0.0..y1)
+        .map_err(|x| err(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("mission time, s")
+        .y_desc("resident memory, MB")
+        .light_line_style(WHITE)
+        .draw()
+        .map_err(|x| err(x.to_string()))?;
+    let shade = RGBColor(255, 170, 60).mix(0.25).filled();
+    chart
+        .draw_series(
+            gaps.iter()
+                .map(|&(a, b)| Rectangle::new([(a, 0.0), (b, y1)], shade)),
+        )
+        .map_err(|x| err(x.to_string()))?;
+    let mut names: Vec<&str> = series.iter().map(|s| s.0.as_str()).collect();
+    names.sort_unstable();
+    names.dedup();
+    for (node, attempt, pts) in series {
+        let i = names.iter().position(|n| n == node).unwrap_or(0);
+        let color = Palette99::pick(i).to_rgba();
+        let width = if *attempt == last { 2 } else { 1 };
+        let k = stride(pts.len());
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().step_by(k).copied(),
+                color
+                    .mix(if *attempt == last { 1.0 } else { 0.45 })
+                    .stroke_width(width),
+            ))
+            .map_err(|x| err(x.to_string()))?;
+    }
+    let red = RGBColor(200, 0, 0);
+    for (i, (t, label)) in faults.iter().enumerate() {
+        // Staggered, so that the labels of faults close in time do not overprint.
+        let y = (0.97 - 0.035 * (i % 5) as f64) * y1;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(*t, 0.0), (*t, y1)],
+                red.stroke_width(1),
+            )))
+            .map_err(|x| err(x.to_string()))?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                label.clone(),
+                (*t, y),
+                ("sans-serif", 13).into_font().color(&red),
+            )))
+            .map_err(|x| err(x.to_string()))?;
+    }
+    // The legend on its own area, so it never covers a line.
+    let mut key = ChartBuilder::on(&key_area)
+        .margin(12)
+        .build_cartesian_2d(0.0..1.0, 0.0..1.0)
+        .map_err(|x| err(x.to_string()))?;
+    for (i, n) in names.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        let y = 0.95 - 0.05 * i as f64;
+        key.draw_series(std::iter::once(PathElement::new(
+            vec![(0.02, y), (0.15, y)],
+            color.stroke_width(2),
+        )))
+        .map_err(|x| err(x.to_string()))?;
+        key.draw_series(std::iter::once(Text::new(
+            n.to_string(),
+            (0.2, y + 0.012),
+            ("sans-serif", 16),
+        )))
+        .map_err(|x| err(x.to_string()))?;
+    }
+    let notes = [
+        ("starless interval", RGBColor(255, 170, 60).mix(0.5)),
+        ("fault injected", red.mix(1.0)),
+    ];
+    for (j, (text, color)) in notes.iter().enumerate() {
+        let y = 0.90 - 0.05 * (names.len() + j) as f64;
+        key.draw_series(std::iter::once(Rectangle::new(
+            [(0.02, y - 0.01), (0.15, y + 0.01)],
+            color.filled(),
+        )))
+        .map_err(|x| err(x.to_string()))?;
+        key.draw_series(std::iter::once(Text::new(
+            text.to_string(),
+            (0.2, y + 0.012),
+            ("sans-serif", 16),
+        )))
+        .map_err(|x| err(x.to_string()))?;
+    }
+    root.present().map_err(|x| err(x.to_string()))
+}

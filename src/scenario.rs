@@ -394,20 +394,27 @@ pub enum StarlessCause {
     Moon,
     /// Too few identifiable stars.
     NoStars,
+    /// A dropout burst: no frame arrives at all (a tracker reset, a telemetry outage). The
+    /// interval is not in the truth's starless list (no frame says why); the gap detector finds
+    /// it as a dropout gap.
+    Dropout,
 }
 
 impl StarlessCause {
-    /// The frame status this cause produces.
-    pub fn status(self) -> StarStatus {
+    /// The status of the frames this cause produces; `None` for a dropout burst, which
+    /// produces none.
+    pub fn status(self) -> Option<StarStatus> {
         match self {
-            StarlessCause::Sun => StarStatus::Sun,
-            StarlessCause::Moon => StarStatus::Moon,
-            StarlessCause::NoStars => StarStatus::NoStars,
+            StarlessCause::Sun => Some(StarStatus::Sun),
+            StarlessCause::Moon => Some(StarStatus::Moon),
+            StarlessCause::NoStars => Some(StarStatus::NoStars),
+            StarlessCause::Dropout => None,
         }
     }
 }
 
-/// `[[starless]]`: frames with `start <= t < end` are sent flagged blind.
+/// `[[starless]]`: frames with `start <= t < end` are sent flagged blind (or, for
+/// `cause = "dropout"`, not sent).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StarlessConfig {
@@ -889,21 +896,37 @@ impl Scenario {
             star_vectors,
             dropout_probability: self.star.dropout_probability,
             starless,
+            dropout_bursts: self.dropout_bursts(),
         })
     }
 
-    /// The starless intervals in mission time, sorted.
+    /// The blind starless intervals in mission time, sorted (dropout bursts are not among
+    /// them: [`Scenario::dropout_bursts`]).
     pub fn starless_intervals(&self) -> Vec<StarlessInterval> {
         let mut v: Vec<StarlessInterval> = self
             .starless
             .iter()
-            .map(|g| StarlessInterval {
-                start: MissionTime(ns(g.start)),
-                end: MissionTime(ns(g.end)),
-                cause: g.cause.status(),
+            .filter_map(|g| {
+                Some(StarlessInterval {
+                    start: MissionTime(ns(g.start)),
+                    end: MissionTime(ns(g.end)),
+                    cause: g.cause.status()?,
+                })
             })
             .collect();
         v.sort_by_key(|g| g.start);
+        v
+    }
+
+    /// The dropout bursts (`cause = "dropout"`), `[start, end)` in mission time, sorted.
+    pub fn dropout_bursts(&self) -> Vec<(MissionTime, MissionTime)> {
+        let mut v: Vec<_> = self
+            .starless
+            .iter()
+            .filter(|g| g.cause == StarlessCause::Dropout)
+            .map(|g| (MissionTime(ns(g.start)), MissionTime(ns(g.end))))
+            .collect();
+        v.sort();
         v
     }
 }

@@ -291,6 +291,17 @@ pub fn remove_run_resources(prefix: &RunPrefix) -> usize {
         .count()
 }
 
+/// Every shared-memory object and iceoryx2 file of run `prefix` that exists now (a finished
+/// run's launcher removed them all: the soak checks that nothing is left).
+pub fn run_resources_left(prefix: &RunPrefix) -> Vec<std::path::PathBuf> {
+    let start = prefix.resource_prefix();
+    resource_files()
+        .into_iter()
+        .filter(|(_, name)| name.starts_with(&start))
+        .map(|(path, _)| path)
+        .collect()
+}
+
 /// Makes every shared-memory object of run `prefix` owner-only, creating first the one that
 /// iceoryx2 makes world-readable and -writable (its node counter `…global_mgmt`, created with
 /// global access by the first node of a prefix). The launcher calls this before it starts any

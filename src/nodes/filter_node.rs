@@ -140,14 +140,38 @@ impl<const C: usize> FilterNode<C> {
     /// filter: the validated, watermark-merged input of another filter (the adaptive
     /// plug-in's).
     pub fn drain_events(&mut self, out: &mut Vec<Event>) -> Result<(), EstimateError> {
+        // No estimate will be matched with a rate in this mode: keeping them would grow by a
+        // sample each 0.1 s for the whole run.
+        self.rates.clear();
         self.merger.drain(out)
+    }
+
+    /// The merge and the EKF on what is final; the estimates appended to `out`.
+    fn process(&mut self, out: &mut Vec<Estimate>) -> Result<(), EstimateError> {
+        self.events.clear();
+        self.merger.drain(&mut self.events)?;
+        self.ekf.process(&self.events, out)?;
+        // Nothing of a streaming node reads the EKF's innovation record (the offline run's
+        // residual plots do): kept, it would grow by one entry per star frame all run.
+        self.ekf.innovations.clear();
+        Ok(())
+    }
+
+    /// Rates of samples up to `until` will not be asked for again.
+    fn forget_rates(&mut self, until: Option<&Estimate>) {
+        if let Some(e) = until {
+            while self.rates.front().is_some_and(|(t, _)| *t <= e.time.ns()) {
+                self.rates.pop_front();
+            }
+        }
     }
 
     /// Appends the estimates that are final to `out`.
     pub fn poll(&mut self, out: &mut Vec<Estimate>) -> Result<(), EstimateError> {
-        self.events.clear();
-        self.merger.drain(&mut self.events)?;
-        self.ekf.process(&self.events, out)
+        let start = out.len();
+        self.process(out)?;
+        self.forget_rates(out[start..].last());
+        Ok(())
     }
 
     /// As [`FilterNode::poll`], also appending the merged events behind the estimates to
@@ -185,7 +209,8 @@ impl<const C: usize> FilterNode<C> {
         events: &mut Vec<Event>,
     ) -> Result<(), EstimateError> {
         let mut estimates = Vec::new();
-        self.poll_events(events, &mut estimates)?;
+        self.process(&mut estimates)?;
+        events.extend_from_slice(&self.events);
         for e in estimates {
             while self.rates.front().is_some_and(|(t, _)| *t < e.time.ns()) {
                 self.rates.pop_front();

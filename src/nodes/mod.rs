@@ -5,6 +5,7 @@
 //! [`one_process`] (`padstream run --offline`), which is why a streamed run equals the offline
 //! one byte for byte (architecture.md, principle 2).
 //!
+//! - [`buffers`]: queues that give memory back after a long gap's peak.
 //! - [`message_conversions`]: the library's records to and from the bus messages of
 //!   `padstream-messages`.
 //! - [`filter_node`]: validation, the star-watermark merge and the EKF of the filter node.
@@ -26,6 +27,7 @@
 //! - [`supervision`]: the launcher's reading of the nodes' health reports: which node is
 //!   stalled, since when, why.
 
+pub mod buffers;
 pub mod definitive;
 pub mod filter_intake;
 pub mod filter_node;

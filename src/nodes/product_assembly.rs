@@ -13,6 +13,8 @@
 
 use std::collections::VecDeque;
 
+use crate::nodes::buffers::Shrinkable;
+
 use padstream_messages::wire::{self, gap_kind};
 
 use crate::estimators::Estimate;
@@ -407,12 +409,20 @@ impl ProductAssembler {
             ekf(&e);
             self.held.pop_front();
         }
+        // The rows held over a long gap are out: their ring's capacity is given back.
+        self.held.release_excess();
         // Gaps behind the written rows are finished: the per-row scan stays short.
         if let Some(t) = out.last().map(|r| r.estimate.time) {
             let mut k = 0;
             while k < self.gaps.len() {
                 if self.gaps[k].resolved() && self.gaps[k].until() <= t {
-                    self.done.push(self.gaps.remove(k));
+                    let mut finished = self.gaps.remove(k);
+                    // Its rows are written; the summary needs only the verdict. Kept, every
+                    // gap's spliced rows would stay for the rest of the run (2–4 MB a gap).
+                    if let Some(o) = &mut finished.outcome {
+                        o.rows = Vec::new();
+                    }
+                    self.done.push(finished);
                 } else {
                     k += 1;
                 }

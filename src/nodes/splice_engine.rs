@@ -20,6 +20,7 @@ use padstream_messages::wire;
 use crate::estimators::ekf::EkfStream;
 use crate::estimators::events::Event;
 use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
+use crate::nodes::buffers::Shrinkable;
 use crate::nodes::filter_node::{Counters, FilterNode, Rejection};
 use crate::offline::{
     DetectedGap, GapReport, GapSplice, Method, SpliceSettings, WindowStart, splice_gap,
@@ -336,6 +337,9 @@ impl<const P: usize> SpliceEngine<P> {
         let keep_from = self.events.first().and_then(epoch_time).unwrap_or(horizon);
         let n = self.estimates.partition_point(|e| e.time < keep_from);
         self.estimates.drain(..n);
+        // A long gap's window held the buffers past the retention; give that back.
+        self.events.release_excess();
+        self.estimates.release_excess();
         self.trimmed = true;
     }
 }

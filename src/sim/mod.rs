@@ -75,6 +75,8 @@ pub struct SimConfig {
     pub dropout_probability: f64,
     /// Intervals in which the tracker is blind.
     pub starless: Vec<StarlessInterval>,
+    /// Dropout bursts `[start, end)`: no frame is delivered.
+    pub dropout_bursts: Vec<(MissionTime, MissionTime)>,
 }
 
 /// A package of single-axis gyros on skewed axes.
@@ -195,6 +197,7 @@ impl Simulation {
             config.star_sigma,
             config.starless,
             config.dropout_probability,
+            config.dropout_bursts,
             rng(config.seed, Stream::StarNoise),
             rng(config.seed, Stream::Dropout),
         );

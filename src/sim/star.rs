@@ -20,6 +20,7 @@ pub struct StarFrameGenerator {
     sigma: Vector3<f64>,
     starless: Vec<StarlessInterval>,
     dropout_probability: f64,
+    bursts: Vec<(MissionTime, MissionTime)>,
     noise_rng: ChaCha20Rng,
     dropout_rng: ChaCha20Rng,
     seq: u64,
@@ -27,11 +28,13 @@ pub struct StarFrameGenerator {
 
 impl StarFrameGenerator {
     /// `sigma` per body axis in rad; `starless` intervals flag frames blind with their cause;
-    /// each frame is independently dropped with `dropout_probability`.
+    /// each frame is independently dropped with `dropout_probability`, and every frame inside
+    /// a dropout burst `[start, end)` is.
     pub fn new(
         sigma: Vector3<f64>,
         starless: Vec<StarlessInterval>,
         dropout_probability: f64,
+        bursts: Vec<(MissionTime, MissionTime)>,
         noise_rng: ChaCha20Rng,
         dropout_rng: ChaCha20Rng,
     ) -> Self {
@@ -39,6 +42,7 @@ impl StarFrameGenerator {
             sigma,
             starless,
             dropout_probability,
+            bursts,
             noise_rng,
             dropout_rng,
             seq: 0,
@@ -51,7 +55,8 @@ impl StarFrameGenerator {
         let u: f64 = self.dropout_rng.random();
         let seq = self.seq;
         self.seq += 1;
-        if u < self.dropout_probability {
+        let in_burst = self.bursts.iter().any(|&(a, b)| a <= time && time < b);
+        if u < self.dropout_probability || in_burst {
             return None;
         }
         let reading = match self.starless.iter().find(|g| g.contains(time)) {

@@ -69,8 +69,44 @@ pub struct ReplaySettings {
     pub wall_start: Option<SystemTime>,
     /// Mission-time period of the watermarks between messages (the gyro period), if any.
     pub watermark_period_ns: Option<i64>,
-    /// Record `(seq, mission ns, wall ns)` of every send, for latency measurements.
-    pub log_sends: bool,
+}
+
+/// The send log `seq,time_ns,wall_ns` of a replay (latency measurements), written as it goes
+/// through a buffer: held in memory it would grow by a line a message for the whole run.
+pub struct SendLog {
+    path: PathBuf,
+    out: std::io::BufWriter<std::fs::File>,
+}
+
+impl SendLog {
+    /// Creates the log at `path` (and its directory).
+    pub fn create(path: &std::path::Path) -> Result<SendLog, String> {
+        use std::io::Write;
+        let io = |e: std::io::Error| format!("{}: {e}", path.display());
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
+        let mut out = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
+        writeln!(out, "seq,time_ns,wall_ns").map_err(io)?;
+        Ok(SendLog {
+            path: path.to_path_buf(),
+            out,
+        })
+    }
+
+    fn record(&mut self, seq: u64, time_ns: i64, wall_ns: i64) -> Result<(), String> {
+        use std::io::Write;
+        writeln!(self.out, "{seq},{time_ns},{wall_ns}")
+            .map_err(|e| format!("{}: {e}", self.path.display()))
+    }
+
+    /// Flushes the log.
+    pub fn finish(mut self) -> Result<(), String> {
+        use std::io::Write;
+        self.out
+            .flush()
+            .map_err(|e| format!("{}: {e}", self.path.display()))
+    }
 }
 
 /// What a replay did.
@@ -80,8 +116,6 @@ pub struct ReplayReport {
     pub counters: NodeCounters,
     /// Watermarks published.
     pub watermarks: u64,
-    /// `(seq, mission time ns, wall ns since the UNIX epoch)` of each send, if logged.
-    pub sends: Vec<(u64, i64, i64)>,
     /// How late the first send was after `wall_start` (a node that became ready late).
     pub late_start: Duration,
 }
@@ -110,13 +144,15 @@ fn sleep_until(due: SystemTime) {
 
 /// Publishes `messages` (in mission-time order) on `data`, paced by `settings`, with watermarks
 /// on `watermark` between them, then an `EndOfStream` on `end`; first waits until
-/// `settings.consumers` subscribers of each are connected.
+/// `settings.consumers` subscribers of each are connected. Each send is recorded in `log`, if
+/// given (a log that cannot be written is reported once and then left).
 pub fn replay<T: Replayed>(
     data: &Sender<T>,
     end: &Sender<EndOfStream>,
     watermark: Option<&Sender<Watermark>>,
     messages: &[T],
     settings: &ReplaySettings,
+    mut log: Option<&mut SendLog>,
 ) -> Result<ReplayReport, BusError> {
     data.wait_for_subscribers(settings.consumers, settings.timeout)?;
     end.wait_for_subscribers(settings.consumers, settings.timeout)?;
@@ -170,10 +206,11 @@ pub fn replay<T: Replayed>(
         }
         data.health.counters(&report.counters);
         data.health.progress(m.time_ns());
-        if settings.log_sends {
-            report
-                .sends
-                .push((m.seq(), m.time_ns(), unix_ns(SystemTime::now())));
+        if let Some(l) = log.as_deref_mut()
+            && let Err(e) = l.record(m.seq(), m.time_ns(), unix_ns(SystemTime::now()))
+        {
+            tracing::error!("latency log: {e}; no longer logged");
+            log = None;
         }
     }
     data.health.ended();
@@ -190,21 +227,6 @@ pub fn replay<T: Replayed>(
 struct ReplayCli {
     #[command(flatten)]
     node: args::NodeArgs,
-}
-
-/// Writes the send log `seq,time_ns,wall_ns` to `path`.
-fn write_send_log(path: &PathBuf, sends: &[(u64, i64, i64)]) -> Result<(), String> {
-    use std::io::Write;
-    let io = |e: std::io::Error| format!("{}: {e}", path.display());
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(io)?;
-    }
-    let mut w = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
-    writeln!(w, "seq,time_ns,wall_ns").map_err(io)?;
-    for (seq, t, wall) in sends {
-        writeln!(w, "{seq},{t},{wall}").map_err(io)?;
-    }
-    w.flush().map_err(io)
 }
 
 /// A whole replay node: parses the command line, loads the run's telemetry, publishes
@@ -264,18 +286,30 @@ pub fn replay_node<T: Replayed>(
         origin_ns: first_gyro.map_or(0, |g| g.0),
         wall_start: cli.node.wall_start(),
         watermark_period_ns: first_gyro.map(|g| g.1),
-        log_sends: cli.node.latency_log.is_some(),
     };
-    let report =
-        replay(&data, &end, mark.as_ref(), &messages, &settings).map_err(|e| e.to_string())?;
+    let mut log = cli
+        .node
+        .latency_log
+        .as_deref()
+        .map(SendLog::create)
+        .transpose()?;
+    let report = replay(
+        &data,
+        &end,
+        mark.as_ref(),
+        &messages,
+        &settings,
+        log.as_mut(),
+    )
+    .map_err(|e| e.to_string())?;
     if report.late_start > Duration::from_millis(1) && settings.wall_start.is_some() {
         tracing::warn!(
             late_ms = report.late_start.as_millis() as u64,
             "ready after the run's common start; the first messages went out at once"
         );
     }
-    if let Some(path) = &cli.node.latency_log {
-        write_send_log(path, &report.sends)?;
+    if let Some(l) = log {
+        l.finish()?;
     }
     tracing::info!(
         published = report.counters.published,

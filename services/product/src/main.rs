@@ -11,6 +11,8 @@ use std::time::{Duration, Instant, SystemTime};
 use clap::Parser;
 use std::collections::{HashMap, VecDeque};
 
+use padstream::nodes::buffers::Shrinkable;
+
 use anyhow::Context;
 use padstream::launch::NodeKind;
 use padstream::nodes::filter_intake::FilterIntake;
@@ -50,7 +52,7 @@ impl FilterPorts {
         done: bool,
         gone: bool,
         batch: &mut Vec<wire::AttitudeEstimate>,
-        mut receipts: Option<&mut Vec<(i64, i64)>>,
+        mut receipts: Option<&mut ReceiptLog>,
     ) -> anyhow::Result<StreamState> {
         self.end.clear_wakeups();
         self.rx.clear_wakeups();
@@ -58,7 +60,7 @@ impl FilterPorts {
         batch.clear();
         while let Some(m) = self.rx.try_receive()? {
             if let Some(r) = receipts.as_deref_mut() {
-                r.push((m.time_ns, unix_ns()));
+                r.record(m.time_ns, unix_ns())?;
             }
             batch.push(m);
         }
@@ -193,7 +195,12 @@ fn main() -> anyhow::Result<()> {
     let mut last_smoothed = None;
     let mut smoothed_done = !smoothes;
     let (mut gaps_done, mut chunks_done) = (sp.is_none(), sp.is_none());
-    let mut receipts = Vec::new();
+    let mut receipts = cli
+        .node
+        .latency_log
+        .as_deref()
+        .map(ReceiptLog::create)
+        .transpose()?;
     let mut batch = Vec::new();
     let mut progress = Progress::default();
     let mut segments: HashMap<u64, SegmentBuilder> = HashMap::new();
@@ -299,7 +306,7 @@ fn main() -> anyhow::Result<()> {
         }
         liveness.refresh();
         for (k, (f, p)) in filters.iter_mut().zip(&ports).enumerate() {
-            let log = (k == 0 && cli.node.latency_log.is_some()).then_some(&mut receipts);
+            let log = receipts.as_mut().filter(|_| k == 0);
             let gone = liveness
                 .silent_for(f.name.as_str())
                 .is_some_and(|d| d > patience);
@@ -382,6 +389,7 @@ fn main() -> anyhow::Result<()> {
                 let ekf = ekf_held.front().filter(|e| e.time == t).unwrap_or(base);
                 summary.on_row(row, ekf, &bounds);
             }
+            ekf_held.release_excess();
         }
         files.push(&rows)?;
         if let Some(t) = last {
@@ -430,8 +438,8 @@ fn main() -> anyhow::Result<()> {
         std::fs::write(&path, serde_json::to_string_pretty(&gaps)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
     }
-    if let Some(path) = &cli.node.latency_log {
-        write_receipts(path, &receipts)?;
+    if let Some(r) = receipts {
+        r.finish()?;
     }
     // The launcher adds the nodes' counters and its supervision record, and commits it.
     let tuning = launch_tuning(&launch)?;
@@ -485,19 +493,41 @@ impl Progress {
     }
 }
 
-/// The receive log `time_ns,wall_ns` (see `padstream::nodes::latency`).
-fn write_receipts(path: &std::path::Path, receipts: &[(i64, i64)]) -> anyhow::Result<()> {
-    use std::io::Write;
-    let write = || -> std::io::Result<()> {
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir)?;
-        }
-        let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-        writeln!(w, "time_ns,wall_ns")?;
-        for (t, wall) in receipts {
-            writeln!(w, "{t},{wall}")?;
-        }
-        w.flush()
-    };
-    write().with_context(|| format!("writing the latency log {}", path.display()))
+/// The receive log `time_ns,wall_ns` (see `padstream::nodes::latency`), written as it goes
+/// through a buffer: held in memory it would grow by a line an epoch for the whole run.
+struct ReceiptLog {
+    path: std::path::PathBuf,
+    out: std::io::BufWriter<std::fs::File>,
+}
+
+impl ReceiptLog {
+    fn create(path: &std::path::Path) -> anyhow::Result<ReceiptLog> {
+        use std::io::Write;
+        let open = || -> std::io::Result<std::io::BufWriter<std::fs::File>> {
+            if let Some(dir) = path.parent() {
+                std::fs::create_dir_all(dir)?;
+            }
+            let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+            writeln!(out, "time_ns,wall_ns")?;
+            Ok(out)
+        };
+        let out = open().with_context(|| format!("creating the latency log {}", path.display()))?;
+        Ok(ReceiptLog {
+            path: path.to_path_buf(),
+            out,
+        })
+    }
+
+    fn record(&mut self, time_ns: i64, wall_ns: i64) -> anyhow::Result<()> {
+        use std::io::Write;
+        writeln!(self.out, "{time_ns},{wall_ns}")
+            .with_context(|| format!("writing the latency log {}", self.path.display()))
+    }
+
+    fn finish(mut self) -> anyhow::Result<()> {
+        use std::io::Write;
+        self.out
+            .flush()
+            .with_context(|| format!("writing the latency log {}", self.path.display()))
+    }
 }

@@ -46,6 +46,10 @@ pub struct Args {
     restart: Option<Restart>,
     #[command(flatten)]
     input: padstream::launch::InputArgs,
+    /// The product's creation date (s since 1970) over the launch's own start: the soak
+    /// stamps its launched and its offline run alike.
+    #[arg(skip)]
+    created_unix_s: Option<u64>,
 }
 
 impl Args {
@@ -60,7 +64,37 @@ impl Args {
             grace: 5.0,
             restart: None,
             input: padstream::launch::InputArgs::default(),
+            created_unix_s: None,
         }
+    }
+
+    /// The soak's launch: `launch` at `speed` into `out`, latency measured.
+    pub fn for_soak(launch: PathBuf, speed: Option<String>, out: PathBuf, created: u64) -> Args {
+        Args {
+            out: Some(out),
+            latency: true,
+            created_unix_s: Some(created),
+            ..Args::for_file(launch, speed)
+        }
+    }
+}
+
+/// What watches a launch from the outside while it runs (the soak: samples, faults).
+pub trait Monitor {
+    /// Attempt `attempt` (from 1) starts on bus prefix `prefix`.
+    fn attempt(&mut self, attempt: u32, prefix: &RunPrefix);
+    /// Every 50 ms: the attempt's running nodes `(name, pid)` and the mission time the
+    /// pipeline has reached (ns). Returns a note for the progress line.
+    fn tick(&mut self, running: &[(String, u32)], mission_ns: i64) -> Option<String>;
+}
+
+/// No monitor: `padstream launch` itself.
+struct Unwatched;
+
+impl Monitor for Unwatched {
+    fn attempt(&mut self, _: u32, _: &RunPrefix) {}
+    fn tick(&mut self, _: &[(String, u32)], _: i64) -> Option<String> {
+        None
     }
 }
 
@@ -99,6 +133,11 @@ struct Recovery {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    run_monitored(args, &mut Unwatched)
+}
+
+/// `padstream launch` with `monitor` watching.
+pub fn run_monitored(args: Args, monitor: &mut dyn Monitor) -> anyhow::Result<()> {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let mut launch = Launch::from_file(&args.launch)?;
     launch.input = args.input.apply(launch.input).map_err(anyhow::Error::msg)?;
@@ -156,6 +195,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let bar = progress_bar(mission);
     let done_ns = std::sync::Arc::new(std::sync::atomic::AtomicI64::new(0));
     let input_ns = std::sync::Arc::new(std::sync::atomic::AtomicI64::new(0));
+    let running = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
     let mut common_args = args.input.to_args();
     if let Some(s) = &args.speed {
         common_args.extend(["--speed".to_string(), s.clone()]);
@@ -163,9 +203,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(o) = &args.out {
         common_args.extend(["--out".to_string(), o.display().to_string()]);
     }
-    let created_unix_s = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
+    let created_unix_s = args.created_unix_s.unwrap_or_else(|| {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs())
+    });
     let mut recoveries: Vec<Recovery> = Vec::new();
     let mut lost = Vec::new();
     let mut prefixes = Vec::new();
@@ -194,6 +236,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let attempt = prefixes.len() as u32 + 1;
         let prefix = RunPrefix::new(&format!("r{}x{nanos:09}{attempt}", std::process::id()))?;
         prefixes.push(prefix.clone());
+        monitor.attempt(attempt, &prefix);
         // Before any node: the one object iceoryx2 opens to every user becomes the owner's.
         padstream_messages::topics::claim_run_resources(&prefix)
             .map_err(|e| anyhow::anyhow!("preparing the run's shared memory: {e}"))?;
@@ -216,6 +259,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             launched: started,
             created_unix_s,
             tuning_file: &tuning.0,
+            running: running.clone(),
         };
         let last = recoveries.last().map(|r| r.pipeline_time_s);
         let failed_at = recoveries.last().map_or(0.0, |r| r.wall_time_s);
@@ -233,6 +277,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                             .load(std::sync::atomic::Ordering::Relaxed)
                             .max(input_ns.load(std::sync::atomic::Ordering::Relaxed));
                         update_bar(&bar, &mission, t, clock_start);
+                        let live = running.lock().map(|r| r.clone()).unwrap_or_default();
+                        if let Some(note) = monitor.tick(&live, t) {
+                            bar.set_message(format!("{} · {note}", bar.message()));
+                        }
                         let input = reached_s(&input_ns);
                         if back.is_none() && let Some(m) = last.filter(|m| input >= *m) {
                             let at = std::time::Instant::now();
@@ -247,6 +295,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 }
             }
         });
+        if let Ok(mut r) = running.lock() {
+            r.clear();
+        }
         let removed = remove_run_resources(&prefix);
         tracing::debug!(prefix = %prefix, removed, "attempt's resources removed");
         let (end, back) = match watched {

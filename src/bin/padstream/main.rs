@@ -7,6 +7,7 @@ mod noise;
 mod replay;
 mod run;
 mod simulate;
+mod soak;
 mod supervise;
 mod tables;
 
@@ -36,6 +37,9 @@ enum Command {
     Launch(launch::Args),
     /// Run a launch file's pipeline (`--offline`: in this process).
     Run(run::Args),
+    /// Soak: a seeded random scenario of many gaps and injected faults through the launched
+    /// processes, its invariants checked (`soak.json`, `soak.png`).
+    Soak(soak::Args),
     /// Remove the shared memory of runs whose launcher is gone.
     Clean(clean::Args),
     /// Replay a recording's sensor streams through its run's pipeline (or another's).
@@ -69,6 +73,7 @@ fn main() -> ExitCode {
         Command::Launch(args) => launch::run(args),
         Command::Replay(args) => replay::run(args),
         Command::Clean(args) => clean::run(args),
+        Command::Soak(args) => soak::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -99,7 +99,12 @@ pub struct Attempt<'a> {
     /// The run's resolved filter tuning (JSON, `FilterTuning`), given to external nodes as
     /// `--tuning FILE`: a plug-in filters with the values padstream's own filter would.
     pub tuning_file: &'a Path,
+    /// The nodes running now, `(name, pid)`, for a monitor of the launch (the soak).
+    pub running: Arc<std::sync::Mutex<Vec<(String, u32)>>>,
 }
+
+/// The nodes' glibc allocator setting: blocks of 128 KiB and more are mapped on their own.
+pub const GLIBC_TUNABLES: &str = "glibc.malloc.mmap_threshold=131072";
 
 fn binary(kind: NodeKind) -> &'static str {
     match kind {
@@ -229,6 +234,13 @@ impl Attempt<'_> {
             .kill_on_drop(true);
         // Every attempt stamps the product with the launch's creation date: a recovered run
         // writes what the fault-free run would have (unless the user fixed the date).
+        // glibc raises its mmap threshold each time a large mapped block is freed, so that
+        // later large buffers come from the heap and stay resident after they are freed: a
+        // node's memory would stay at the peak of its largest splice for the rest of the run.
+        // A fixed threshold keeps large buffers mapped and given back when freed.
+        if std::env::var_os("GLIBC_TUNABLES").is_none() {
+            cmd.env("GLIBC_TUNABLES", GLIBC_TUNABLES);
+        }
         if std::env::var_os("SOURCE_DATE_EPOCH").is_none() {
             cmd.env("SOURCE_DATE_EPOCH", self.created_unix_s.to_string());
         }
@@ -286,6 +298,9 @@ impl Attempt<'_> {
                 }
                 (counters, summary)
             });
+            if let (Ok(mut live), Some(pid)) = (self.running.lock(), child.id()) {
+                live.push((node.name.clone(), pid));
+            }
             running.push(Running {
                 spec: node.clone(),
                 child,
@@ -331,6 +346,7 @@ impl Attempt<'_> {
                     continue;
                 };
                 r.exit = Some(status.code());
+                self.gone(&r.spec.name);
                 watch.exited(i, Instant::now());
                 if status.success() {
                     continue;
@@ -361,6 +377,7 @@ impl Attempt<'_> {
                 // A stopped or hung process is past asking: it is killed.
                 let _ = r.child.start_kill();
                 r.exit = Some(r.child.wait().await.ok().and_then(|s| s.code()));
+                self.gone(&r.spec.name);
                 watch.exited(stall.node, Instant::now());
                 if r.spec.optional {
                     self.let_go(&r.spec, &cause, lost);
@@ -387,6 +404,13 @@ impl Attempt<'_> {
             cause,
             outcomes: collect(running).await,
         })
+    }
+
+    /// Node `name` has ended: no longer offered to the monitor (its pid may be reused).
+    fn gone(&self, name: &str) {
+        if let Ok(mut live) = self.running.lock() {
+            live.retain(|(n, _)| n != name);
+        }
     }
 
     /// Goes on without optional node `spec`.

@@ -25,6 +25,10 @@
 //! restart = "never"
 //! ```
 
+pub mod process_stats;
+pub mod soak;
+pub mod soak_checks;
+
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
