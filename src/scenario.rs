@@ -935,6 +935,49 @@ impl Scenario {
 mod tests {
     use super::*;
 
+    /// A `dropout` interval sends no frame (a blind one sends flagged frames), is not a blind
+    /// interval of the truth, and leaves the noise of every other frame as it was.
+    #[test]
+    fn a_dropout_burst_sends_no_frames() {
+        let mut s = Scenario::builtin_default();
+        s.duration = 200.0;
+        s.star.dropout_probability = 0.0;
+        let plain = crate::sim::Simulation::new(s.sim_config().unwrap()).collect_all();
+        s.starless = vec![
+            StarlessConfig {
+                start: 50.0,
+                end: 80.0,
+                cause: StarlessCause::Dropout,
+            },
+            StarlessConfig {
+                start: 120.0,
+                end: 130.0,
+                cause: StarlessCause::Sun,
+            },
+        ];
+        assert_eq!(s.starless_intervals().len(), 1);
+        assert_eq!(
+            s.dropout_bursts(),
+            [(MissionTime(50_000_000_000), MissionTime(80_000_000_000))]
+        );
+        let d = crate::sim::Simulation::new(s.sim_config().unwrap()).collect_all();
+        let secs = |f: &crate::telemetry::StarFrame| f.time.ns() / 1_000_000_000;
+        assert!(d.stars.iter().all(|f| !(50..80).contains(&secs(f))));
+        assert_eq!(d.stars.len(), plain.stars.len() - 30);
+        assert_eq!(
+            d.stars.iter().filter(|f| !f.status().is_valid()).count(),
+            10,
+            "the Sun interval's frames are sent, flagged"
+        );
+        assert_eq!(d.starless.len(), 1);
+        let same = d
+            .stars
+            .iter()
+            .filter(|f| f.status().is_valid())
+            .all(|f| plain.stars.iter().any(|p| p == f));
+        assert!(same, "the frames outside the intervals are unchanged");
+    }
+
     #[test]
     fn builtin_default_is_valid() {
         let s = Scenario::builtin_default();

@@ -355,9 +355,12 @@ pub fn identical_to_offline(launched: &Path, offline: &Path, files: &[&str]) -> 
 /// the final attempt (the one whose product is committed), between `warm_s` of mission time
 /// (the buffers full) and `end_s` (before the drain at the end of the data), the baseline — the
 /// least resident set over the last third of that span — is compared with the baseline over
-/// the first third. A splice's working set or the rows held over a long gap raise the resident
-/// set for a while and give it back; a leak raises the baseline. A node without a sample in
-/// both thirds cannot be judged and fails.
+/// the middle third. A splice's working set or the rows held over a long gap raise the resident
+/// set for a while and give it back; a leak raises the baseline, through the middle and the
+/// last third alike. The first third is left to the queues to reach their working capacity
+/// (the largest hold so far: one long gap doubles a queue's capacity once). A node without a
+/// sample in the last third has ended (a replay that sent everything: a dead node fails the
+/// run) and is not judged; one with samples in the last third but none in the middle fails.
 pub fn memory_bounded(
     samples: &[ResourceSample],
     attempt: u32,
@@ -382,13 +385,25 @@ pub fn memory_bounded(
                 .filter(|s| s.node == *node && s.attempt == attempt)
                 .filter(move |s| s.mission_s >= a && s.mission_s < b)
         };
-        let early = of(warm_s, warm_s + third).map(|s| s.rss_bytes).min();
+        let early = of(warm_s + third, end_s - third).map(|s| s.rss_bytes).min();
         let late = of(end_s - third, end_s).map(|s| s.rss_bytes).min();
         let peak = of(warm_s, end_s).map(|s| s.rss_bytes).max();
         let count = of(warm_s, end_s).count();
+        if late.is_none() {
+            let ended = samples
+                .iter()
+                .filter(|s| s.node == *node && s.attempt == attempt)
+                .map(|s| s.mission_s)
+                .fold(0.0, f64::max);
+            figures.insert(
+                (*node).into(),
+                json!({"samples": count, "ended_at_s": ended, "middle_baseline_bytes": early}),
+            );
+            continue;
+        }
         let (Some(early), Some(late)) = (early, late) else {
             problems.push(format!(
-                "{node}: no sample in the first or the last third of {warm_s:.0}–{end_s:.0} s of mission time"
+                "{node}: no sample in the middle third of {warm_s:.0}–{end_s:.0} s of mission time"
             ));
             figures.insert((*node).into(), json!({"samples": count}));
             continue;
@@ -404,13 +419,13 @@ pub fn memory_bounded(
         }
         figures.insert(
             (*node).into(),
-            json!({"samples": count, "early_baseline_bytes": early, "late_baseline_bytes": late,
+            json!({"samples": count, "middle_baseline_bytes": early, "late_baseline_bytes": late,
                    "peak_bytes": peak, "growth": growth}),
         );
     }
     let detail = if problems.is_empty() {
         format!(
-            "every node's baseline within +{:.0} % from {warm_s:.0} s of mission time to {end_s:.0} s",
+            "every running node's baseline within +{:.0} % over {warm_s:.0}–{end_s:.0} s of mission time",
             MAX_RSS_GROWTH * 100.0
         )
     } else {
@@ -444,6 +459,9 @@ pub fn no_shared_memory_left(left: &[PathBuf]) -> Invariant {
 pub struct InjectedFault {
     /// The plan's fault.
     pub planned: PlannedFault,
+    /// The node it was sent to: the planned one, or, if that one had finished its work (a
+    /// replay that sent everything), the next pipeline node still running.
+    pub node: String,
     /// Whether the signal was sent (the node was running).
     pub injected: bool,
     /// Mission time the pipeline had reached when it was sent, s.
@@ -455,7 +473,8 @@ pub struct InjectedFault {
 }
 
 /// Every planned fault was injected and recovered, each by exactly one restart of the node it
-/// hit, and no restart happened that no fault caused.
+/// hit after which the pipeline got back to where it was, and no restart happened that no fault
+/// caused.
 pub fn faults_recovered(faults: &[InjectedFault], summary: &Value) -> (Invariant, Vec<Value>) {
     let restarts: &[Value] = summary["supervision"]["restarts"]
         .as_array()
@@ -465,18 +484,21 @@ pub fn faults_recovered(faults: &[InjectedFault], summary: &Value) -> (Invariant
     for f in faults.iter().filter(|f| !f.injected) {
         problems.push(format!(
             "{:?} of {} at {:.0} s was not injected (the node was not running)",
-            f.planned.kind, f.planned.node, f.planned.at_s
+            f.planned.kind, f.node, f.planned.at_s
         ));
     }
     let injected: Vec<&InjectedFault> = faults.iter().filter(|f| f.injected).collect();
     for (k, f) in injected.iter().enumerate() {
         let r = restarts.get(k);
-        let node_ok = r.is_some_and(|r| r["node"].as_str() == Some(f.planned.node.as_str()));
+        // Answered by a restart of the node it hit, and the pipeline got back where it was.
+        let node_ok = r.is_some_and(|r| {
+            r["node"].as_str() == Some(f.node.as_str()) && r["recovered_after_s"].is_f64()
+        });
         if !node_ok {
             problems.push(format!(
                 "fault {k} ({:?} of {}) was followed by restart {}",
                 f.planned.kind,
-                f.planned.node,
+                f.node,
                 r.map_or("none".to_string(), |r| format!(
                     "of {} ({})",
                     r["node"], r["cause"]
@@ -484,7 +506,8 @@ pub fn faults_recovered(faults: &[InjectedFault], summary: &Value) -> (Invariant
             ));
         }
         out.push(json!({
-            "node": f.planned.node, "kind": f.planned.kind, "planned_s": f.planned.at_s,
+            "node": f.node, "planned_node": f.planned.node, "kind": f.planned.kind,
+            "planned_s": f.planned.at_s,
             "mission_s": f.mission_s, "wall_s": f.wall_s, "attempt": f.attempt,
             "cause": r.map(|r| &r["cause"]), "recovered_after_s": r.map(|r| &r["recovered_after_s"]),
             "recovered": node_ok,
@@ -605,11 +628,12 @@ mod tests {
     /// the data: a transient peak is not growth, a raised baseline is; too few samples fail.
     #[test]
     fn memory_growth_is_judged_on_the_baseline_after_warm_up() {
-        // Warm from 4000 s, data end at 10 000 s: thirds 4000–6000 and 8000–10 000.
+        // Warm from 4000 s, data end at 10 000 s: thirds 6000–8000 and 8000–10 000 judged.
         let mut s = vec![
             sample("batch", 1, 9000.0, 90), // an earlier attempt: not judged
             sample("batch", 2, 1000.0, 10), // filling its buffers
-            sample("batch", 2, 4500.0, 50),
+            sample("batch", 2, 4500.0, 30), // reaching its working capacity
+            sample("batch", 2, 6500.0, 50),
             sample("batch", 2, 7000.0, 80), // a long gap's hold, given back
             sample("batch", 2, 8500.0, 54),
             sample("batch", 2, 9500.0, 60),
@@ -627,13 +651,17 @@ mod tests {
             "{}",
             inv.detail
         );
-        let inv = memory_bounded(&[sample("ekf", 1, 5000.0, 10)], 1, 4000.0, 10_000.0);
+        let inv = memory_bounded(&[sample("ekf", 1, 9000.0, 10)], 1, 4000.0, 10_000.0);
         assert!(
-            !inv.pass && inv.detail.starts_with("ekf: no sample"),
+            !inv.pass && inv.detail.starts_with("ekf: no sample in the middle third"),
             "{}",
             inv.detail
         );
         assert!(!memory_bounded(&s, 2, 10_000.0, 9000.0).pass);
+        // A replay that ended before the last third is not judged.
+        s.push(sample("star-replay", 2, 3000.0, 20));
+        let inv = memory_bounded(&s, 2, 4000.0, 10_000.0);
+        assert_eq!(inv.figures["star-replay"]["ended_at_s"], 3000.0);
     }
 
     fn gap(id: u64, a: f64, b: f64, spliced: u64, degraded: u64, failure: Option<&str>) -> Value {
@@ -680,9 +708,10 @@ mod tests {
         let f = |node: &str| InjectedFault {
             planned: PlannedFault {
                 at_s: 10.0,
-                node: node.into(),
+                node: "star-replay".into(),
                 kind: FaultKind::Kill,
             },
+            node: node.into(),
             injected: true,
             mission_s: 10.0,
             wall_s: 1.0,
@@ -693,6 +722,13 @@ mod tests {
         assert!(faults_recovered(&[f("ekf"), f("batch")], &s).0.pass);
         assert!(!faults_recovered(&[f("ekf"), f("product")], &s).0.pass);
         assert!(!faults_recovered(&[f("ekf")], &s).0.pass);
+        let unrecovered = json!({"supervision": {"restarts": [restart("ekf"),
+            {"node": "batch", "cause": "x", "recovered_after_s": null}]}});
+        assert!(
+            !faults_recovered(&[f("ekf"), f("batch")], &unrecovered)
+                .0
+                .pass
+        );
         let mut missed = f("batch");
         missed.injected = false;
         assert!(!faults_recovered(&[f("ekf"), missed], &s).0.pass);

@@ -9,9 +9,13 @@
 //! the whole history ([`crate::offline::splice_gap`]) bit for bit. A window longer than the
 //! retention minus [`RETENTION_SLACK_S`] fails ("longer than the batch buffer") and its rows
 //! are degraded; so does, as a safety net, one whose start is no longer buffered. Memory: the
-//! buffers hold `retention × (events + estimates per second)`; at 10 Hz with 1 Hz stars about
-//! 21 events and 10 estimates per second (measured on the default run: 121 000 events and
-//! 58 000 estimates for 5800 s), 4152 bytes: 72 MB for the default 3 orbits.
+//! buffers hold `retention × (events + estimates per second)` plus up to one checkpoint
+//! interval ([`CHECKPOINT_EVENTS`], ≈ 195 s) before the cut; at 10 Hz with 1 Hz stars about 21
+//! events (80 bytes) and 10 estimates (264 bytes) per second (measured on the default run:
+//! 121 000 events and 58 000 estimates for 5800 s), 4320 bytes: 76 MB for the default 3
+//! orbits. A pending gap's window holds them longer; afterwards their capacity is given back
+//! ([`crate::nodes::buffers`]). A splice's working set (the smoother's states over its window,
+//! ≈ 10 kB per second of window) comes on top while it is served.
 
 use std::collections::VecDeque;
 
@@ -257,12 +261,22 @@ impl<const P: usize> SpliceEngine<P> {
         let too_long = (to.ns() - from.ns()) as f64 * 1e-9 > self.retention_s() - RETENTION_SLACK_S;
         if too_long || (self.trimmed && oldest.is_none_or(|t| t > from)) {
             let mut report = GapReport::unserved(gap, (from, gap.end));
-            report.failure = Some(format!(
-                "the window starts at {} ns, before the batch buffer's oldest data ({} ns): \
-                 the gap is longer than the buffer",
-                from.ns(),
-                oldest.map_or(0, MissionTime::ns)
-            ));
+            let window_s = (to.ns() - from.ns()) as f64 * 1e-9;
+            report.failure = Some(if too_long {
+                format!(
+                    "the window (the gap and its margins) is {window_s:.0} s, more than the \
+                     batch buffer's {:.0} s retention less its {RETENTION_SLACK_S:.0} s slack: \
+                     the gap is longer than the buffer",
+                    self.retention_s()
+                )
+            } else {
+                format!(
+                    "the window starts at {} ns, before the batch buffer's oldest data ({} ns): \
+                     the gap is longer than the buffer",
+                    from.ns(),
+                    oldest.map_or(0, MissionTime::ns)
+                )
+            });
             return GapSplice {
                 report,
                 rows: Vec::new(),
@@ -449,14 +463,14 @@ mod sizes {
     use crate::estimators::Estimate;
     use crate::estimators::events::Event;
 
-    /// The memory figure of the module docs rests on these sizes: 21 events of 72 bytes and 10
-    /// estimates of 264 bytes per second of retention at 10 Hz with 1 Hz stars, 4152 bytes.
+    /// The memory figure of the module docs rests on these sizes: 21 events of 80 bytes and 10
+    /// estimates of 264 bytes per second of retention at 10 Hz with 1 Hz stars, 4320 bytes.
+    /// Exact: a change of either type changes the documented figure.
     #[test]
     fn buffer_sizes_stay_as_documented() {
+        assert_eq!(std::mem::size_of::<Event>(), 80);
+        assert_eq!(std::mem::size_of::<Estimate>(), 264);
         let per_second = 21 * std::mem::size_of::<Event>() + 10 * std::mem::size_of::<Estimate>();
-        assert!(
-            (3_000..=5_000).contains(&per_second),
-            "{per_second} bytes per second of retention"
-        );
+        assert_eq!(per_second, 4320, "bytes per second of retention");
     }
 }

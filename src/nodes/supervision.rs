@@ -181,6 +181,10 @@ impl Watch {
                         quiet.as_secs_f64()
                     ),
                 });
+                // Its last report's wait is stale: a stopped producer that was waiting on its
+                // consumer when it stopped must not have the consumer named in its place
+                // (found by the soak: a SIGSTOP of a replay at full speed, always waiting).
+                continue;
             }
             let (Some(since), Some(b)) = (
                 w.blocked_since,
@@ -308,6 +312,36 @@ mod tests {
         );
         w.exited(1, t0);
         assert!(w.stalls(t2).is_empty());
+    }
+
+    /// A producer that stops while it waits on its consumer (a replay at full speed always
+    /// does) is the one named: its last report's wait is stale, the consumer is not blamed.
+    #[test]
+    fn a_stopped_producer_is_named_not_the_consumer_it_waited_on() {
+        let t0 = Instant::now();
+        let mut w = Watch::new(&names(), t0);
+        let step = Duration::from_millis(250);
+        // Waiting on the ekf for 1.75 s (the ekf busy-free, not yet blamed), then stopped.
+        for k in 0..=7 {
+            let t = t0 + step * k;
+            w.report(0, report("gyro-replay", Some(("r/gyro", "ekf")), false), t);
+            w.report(1, report("ekf", None, false), t);
+            w.report(2, report("product", None, false), t);
+        }
+        let stopped = t0 + step * 7;
+        for k in 8..=40 {
+            let t = t0 + step * k;
+            w.report(1, report("ekf", None, false), t);
+            w.report(2, report("product", None, false), t);
+            // Until its silence shows, the stale wait names the ekf (a warning); from then on
+            // only the replay is named, from its last report.
+            if t.saturating_duration_since(stopped) > SILENT {
+                let stalls = w.stalls(t);
+                assert_eq!(stalls.len(), 1, "{k}: {stalls:?}");
+                assert_eq!((stalls[0].node, stalls[0].since), (0, stopped));
+                assert!(stalls[0].why.starts_with("no health report"), "{stalls:?}");
+            }
+        }
     }
 
     /// A producer still blocked on a consumer the run let go is given `WAITED_ON` from the

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use padstream::launch::process_stats;
-use padstream::launch::soak::{FaultKind, SOAK_RETENTION_S, SoakPlan, SoakSpec};
+use padstream::launch::soak::{FAULT_NODES, FaultKind, SOAK_RETENTION_S, SoakPlan, SoakSpec};
 use padstream::launch::soak_checks::{self, InjectedFault, Invariant, ResourceSample};
 use padstream::nodes::run_outputs::write_atomically;
 use padstream::offline::Method;
@@ -64,6 +64,10 @@ struct SoakMonitor {
     attempt: u32,
     prefixes: Vec<RunPrefix>,
     gap_ends: Vec<f64>,
+    /// The furthest mission time of this attempt, s.
+    reached_s: f64,
+    /// The furthest of the previous attempt: no fault until the pipeline is back there.
+    resume_s: f64,
 }
 
 impl SoakMonitor {
@@ -89,46 +93,60 @@ impl SoakMonitor {
         let Some(f) = self.faults.get(self.next_fault).cloned() else {
             return;
         };
-        // One fault per attempt: the next waits until the launcher has recovered this one
-        // (a fault inside a recovery would test the recovery of a recovery, and blur which
-        // fault a restart answers).
+        // One fault per attempt: the next waits until the launcher has restarted after this
+        // one, and until the pipeline is back where it struck (a fault inside a recovery
+        // would test the recovery of a recovery, and blur which fault a restart answers).
         let this_attempt = self
             .injected
-            .last()
-            .is_some_and(|i| i.attempt == self.attempt);
-        if mission_s < f.at_s || this_attempt {
+            .iter()
+            .any(|i| i.injected && i.attempt == self.attempt);
+        let recovering = mission_s < self.resume_s;
+        if mission_s < f.at_s || this_attempt || recovering {
             return;
         }
         self.next_fault += 1;
-        let pid = running
-            .iter()
-            .find(|(n, _)| *n == f.node)
-            .map(|(_, p)| *p)
-            .filter(|p| is_our_child(*p));
+        // The planned node, or if it has finished its work (a replay that sent everything
+        // ends early at full speed), the next pipeline node that still runs.
+        let k = FAULT_NODES.iter().position(|n| *n == f.node).unwrap_or(0);
+        let target = (0..FAULT_NODES.len())
+            .map(|i| FAULT_NODES[(k + i) % FAULT_NODES.len()])
+            .find_map(|name| {
+                running
+                    .iter()
+                    .find(|(n, p)| n == name && is_our_child(*p))
+                    .map(|(n, p)| (n.clone(), *p))
+            });
         let signal = match f.kind {
             FaultKind::Kill => nix::sys::signal::Signal::SIGKILL,
             FaultKind::Stop => nix::sys::signal::Signal::SIGSTOP,
         };
-        let sent = pid
-            .and_then(|p| i32::try_from(p).ok())
+        let sent = target
+            .as_ref()
+            .and_then(|(_, p)| i32::try_from(*p).ok())
             .is_some_and(|p| nix::sys::signal::kill(nix::unistd::Pid::from_raw(p), signal).is_ok());
+        let node = target.map_or_else(|| f.node.clone(), |(n, _)| n);
         println!(
-            "fault {} of {}: {} {} at {mission_s:.0} s of mission time{}",
+            "fault {} of {}: {} {node} at {mission_s:.0} s of mission time{}{}",
             self.next_fault,
             self.faults.len(),
             match f.kind {
                 FaultKind::Kill => "SIGKILL",
                 FaultKind::Stop => "SIGSTOP",
             },
-            f.node,
+            if node == f.node {
+                String::new()
+            } else {
+                format!(" (planned for {}, which had finished)", f.node)
+            },
             if sent {
                 ""
             } else {
-                " — not sent: the node is not running"
+                " — not sent: no pipeline node is running"
             }
         );
         self.injected.push(InjectedFault {
             planned: f,
+            node,
             injected: sent,
             mission_s,
             wall_s,
@@ -152,12 +170,16 @@ fn is_our_child(pid: u32) -> bool {
 impl Monitor for SoakMonitor {
     fn attempt(&mut self, attempt: u32, prefix: &RunPrefix) {
         self.attempt = attempt;
+        // The previous attempt got this far: the launcher counts the recovery from there.
+        self.resume_s = self.reached_s;
+        self.reached_s = 0.0;
         self.prefixes.push(prefix.clone());
     }
 
     fn tick(&mut self, running: &[(String, u32)], mission_ns: i64) -> Option<String> {
         let wall_s = self.started.elapsed().as_secs_f64();
         let mission_s = mission_ns as f64 * 1e-9;
+        self.reached_s = self.reached_s.max(mission_s);
         if wall_s >= self.next_sample_s {
             self.next_sample_s = wall_s.floor() + 1.0;
             self.sample(running, mission_s, wall_s);
@@ -233,6 +255,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         attempt: 0,
         prefixes: Vec::new(),
         gap_ends: plan.gaps.iter().map(|g| f64::from(g.end_s)).collect(),
+        reached_s: 0.0,
+        resume_s: 0.0,
     };
     let launched = launch::run_monitored(
         launch::Args::for_soak(
@@ -478,7 +502,7 @@ fn draw(file: &Path, plan: &SoakPlan, m: &SoakMonitor, span_s: f64) -> anyhow::R
                 FaultKind::Kill => "kill",
                 FaultKind::Stop => "stop",
             };
-            (f.mission_s, format!("{verb} {}", f.planned.node))
+            (f.mission_s, format!("{verb} {}", f.node))
         })
         .collect();
     let title = format!(
