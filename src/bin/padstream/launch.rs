@@ -83,9 +83,12 @@ impl Args {
 pub trait Monitor {
     /// Attempt `attempt` (from 1) starts on bus prefix `prefix`.
     fn attempt(&mut self, attempt: u32, prefix: &RunPrefix);
-    /// Every 50 ms: the attempt's running nodes `(name, pid)` and the mission time the
-    /// pipeline has reached (ns). Returns a note for the progress line.
-    fn tick(&mut self, running: &[(String, u32)], mission_ns: i64) -> Option<String>;
+    /// Every 50 ms: the attempt's running nodes `(name, pid)`, the mission time the pipeline
+    /// has reached (ns: the product's rows or input, whichever is further) and the product's
+    /// input from its health reports (ns: what a recovery is measured by). Returns a note for
+    /// the progress line.
+    fn tick(&mut self, running: &[(String, u32)], mission_ns: i64, input_ns: i64)
+    -> Option<String>;
 }
 
 /// No monitor: `padstream launch` itself.
@@ -93,7 +96,7 @@ struct Unwatched;
 
 impl Monitor for Unwatched {
     fn attempt(&mut self, _: u32, _: &RunPrefix) {}
-    fn tick(&mut self, _: &[(String, u32)], _: i64) -> Option<String> {
+    fn tick(&mut self, _: &[(String, u32)], _: i64, _: i64) -> Option<String> {
         None
     }
 }
@@ -278,7 +281,8 @@ pub fn run_monitored(args: Args, monitor: &mut dyn Monitor) -> anyhow::Result<()
                             .max(input_ns.load(std::sync::atomic::Ordering::Relaxed));
                         update_bar(&bar, &mission, t, clock_start);
                         let live = running.lock().map(|r| r.clone()).unwrap_or_default();
-                        if let Some(note) = monitor.tick(&live, t) {
+                        let input = input_ns.load(std::sync::atomic::Ordering::Relaxed);
+                        if let Some(note) = monitor.tick(&live, t, input) {
                             bar.set_message(format!("{} · {note}", bar.message()));
                         }
                         let input = reached_s(&input_ns);

@@ -64,9 +64,13 @@ struct SoakMonitor {
     attempt: u32,
     prefixes: Vec<RunPrefix>,
     gap_ends: Vec<f64>,
-    /// The furthest mission time of this attempt, s.
+    /// The product's input now, s of mission time (health reports: it can trail the rows
+    /// written by a heartbeat at full speed).
+    input_s: f64,
+    /// The furthest input of this attempt, s.
     reached_s: f64,
-    /// The furthest of the previous attempt: no fault until the pipeline is back there.
+    /// The furthest input of the previous attempt: no fault until the pipeline is back there
+    /// (the launcher measures the recovery by the same input, from where it failed).
     resume_s: f64,
 }
 
@@ -100,7 +104,7 @@ impl SoakMonitor {
             .injected
             .iter()
             .any(|i| i.injected && i.attempt == self.attempt);
-        let recovering = mission_s < self.resume_s;
+        let recovering = self.input_s < self.resume_s;
         if mission_s < f.at_s || this_attempt || recovering {
             return;
         }
@@ -176,10 +180,16 @@ impl Monitor for SoakMonitor {
         self.prefixes.push(prefix.clone());
     }
 
-    fn tick(&mut self, running: &[(String, u32)], mission_ns: i64) -> Option<String> {
+    fn tick(
+        &mut self,
+        running: &[(String, u32)],
+        mission_ns: i64,
+        input_ns: i64,
+    ) -> Option<String> {
         let wall_s = self.started.elapsed().as_secs_f64();
         let mission_s = mission_ns as f64 * 1e-9;
-        self.reached_s = self.reached_s.max(mission_s);
+        self.input_s = input_ns as f64 * 1e-9;
+        self.reached_s = self.reached_s.max(self.input_s);
         if wall_s >= self.next_sample_s {
             self.next_sample_s = wall_s.floor() + 1.0;
             self.sample(running, mission_s, wall_s);
@@ -255,6 +265,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         attempt: 0,
         prefixes: Vec::new(),
         gap_ends: plan.gaps.iter().map(|g| f64::from(g.end_s)).collect(),
+        input_s: 0.0,
         reached_s: 0.0,
         resume_s: 0.0,
     };
