@@ -239,8 +239,10 @@ fn a_gap_longer_than_the_batch_buffer_is_degraded() {
     );
     // The batch node says why its answer is not usable (it said `failure=None` once).
     assert!(
-        stderr.contains("splice served but not usable: the window starts at")
-            && stderr.contains("the gap is longer than the buffer"),
+        stderr.contains(
+            "splice served but not usable: the window (the gap and its margins) is 3801 s, \
+             more than the batch buffer's 1000 s retention less its 600 s slack"
+        ) && stderr.contains("the gap is longer than the buffer"),
         "{stderr}"
     );
     let s = summary(&tmp.path().join("max"));

@@ -294,27 +294,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("the offline run failed: {e:#}");
     }
 
-    let summary: serde_json::Value = read_json(&run_dir.join("summary.json"))
-        .or_else(|_| read_json(&run_dir.join("summary.json.partial")))
-        .unwrap_or(serde_json::Value::Null);
+    // A launch that failed left the previous run's committed files in place (and its
+    // `summary.json.partial`): nothing of them may pass for this run's.
+    let summary: serde_json::Value = if launched.is_ok() {
+        read_json(&run_dir.join("summary.json"))
+    } else {
+        read_json(&run_dir.join("summary.json.partial"))
+    }
+    .unwrap_or(serde_json::Value::Null);
+    let not_committed = |name: &'static str| Invariant {
+        name,
+        pass: false,
+        detail: "the launched run did not complete: it committed no product to check".into(),
+        figures: serde_json::Value::Null,
+    };
     let span_s = f64::from(spec.span_s());
     let period_ns = 100_000_000;
     let end_ns = (span_s * 1e9) as i64;
     // The first star fix: the first frame after the start gap (a random dropout may delay it
     // a few frames).
     let first_fix_by_ns = plan.gaps.first().map_or(0, |g| i64::from(g.end_s) + 10) * 1_000_000_000;
-    let (product_rows, first_row) = soak_checks::rows_per_epoch(
-        &run_dir.join("product.csv"),
-        first_fix_by_ns,
-        period_ns,
-        end_ns,
-    );
-    let (quicklook_rows, _) = soak_checks::rows_per_epoch(
-        &run_dir.join("quicklook.csv"),
-        first_fix_by_ns,
-        period_ns,
-        end_ns,
-    );
+    let rows = |file: &str| {
+        if launched.is_ok() {
+            soak_checks::rows_per_epoch(&run_dir.join(file), first_fix_by_ns, period_ns, end_ns)
+        } else {
+            (not_committed("rows_per_epoch"), None)
+        }
+    };
+    let (product_rows, first_row) = rows("product.csv");
+    let (quicklook_rows, _) = rows("quicklook.csv");
     let mut invariants: Vec<Invariant> = vec![
         Invariant {
             name: "run_completed",
@@ -337,6 +345,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     invariants.push(gaps_inv);
     invariants.push(match &offline {
+        _ if launched.is_err() => not_committed("identical_to_offline"),
         Ok(()) => soak_checks::identical_to_offline(&run_dir, &offline_dir, &PRODUCTS),
         Err(e) => Invariant {
             name: "identical_to_offline",

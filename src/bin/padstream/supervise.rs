@@ -232,8 +232,6 @@ impl Attempt<'_> {
             )
             .stdout(Stdio::piped())
             .kill_on_drop(true);
-        // Every attempt stamps the product with the launch's creation date: a recovered run
-        // writes what the fault-free run would have (unless the user fixed the date).
         // glibc raises its mmap threshold each time a large mapped block is freed, so that
         // later large buffers come from the heap and stay resident after they are freed: a
         // node's memory would stay at the peak of its largest splice for the rest of the run.
@@ -241,6 +239,8 @@ impl Attempt<'_> {
         if std::env::var_os("GLIBC_TUNABLES").is_none() {
             cmd.env("GLIBC_TUNABLES", GLIBC_TUNABLES);
         }
+        // Every attempt stamps the product with the launch's creation date: a recovered run
+        // writes what the fault-free run would have (unless the user fixed the date).
         if std::env::var_os("SOURCE_DATE_EPOCH").is_none() {
             cmd.env("SOURCE_DATE_EPOCH", self.created_unix_s.to_string());
         }
