@@ -36,13 +36,23 @@ pub fn sample(pid: u32) -> Option<ProcessSample> {
     })
 }
 
-/// utime + stime of a `/proc/<pid>/stat` line, s. The command name (field 2) is in
-/// parentheses and may itself hold spaces and parentheses: the fields are counted after the
+/// `pid`'s parent process, `None` if it has gone.
+pub fn parent(pid: u32) -> Option<u32> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    stat_fields(&stat)?.get(1)?.parse().ok()
+}
+
+/// The fields of a `/proc/<pid>/stat` line from field 3 (state) on. The command name (field 2)
+/// is in parentheses and may itself hold spaces and parentheses: they are counted after the
 /// last `)`.
+fn stat_fields(stat: &str) -> Option<Vec<&str>> {
+    Some(stat[stat.rfind(')')? + 1..].split_whitespace().collect())
+}
+
+/// utime + stime of a `/proc/<pid>/stat` line, s.
 fn cpu_seconds(stat: &str) -> Option<f64> {
-    let rest = &stat[stat.rfind(')')? + 1..];
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    // After the name: state is field 3, so utime (14) and stime (15) are the 12th and 13th.
+    let fields = stat_fields(stat)?;
+    // From the state (field 3): ppid is the 2nd, utime (14) and stime (15) the 12th and 13th.
     let utime: u64 = fields.get(11)?.parse().ok()?;
     let stime: u64 = fields.get(12)?.parse().ok()?;
     Some((utime + stime) as f64 / USER_HZ)
@@ -67,5 +77,10 @@ mod tests {
         assert!(s.rss_bytes > 0 && s.peak_rss_bytes >= s.rss_bytes, "{s:?}");
         assert!(s.cpu_s >= 0.0);
         assert_eq!(sample(u32::MAX), None);
+        assert_eq!(
+            parent(std::process::id()),
+            Some(std::os::unix::process::parent_id())
+        );
+        assert_eq!(parent(u32::MAX), None);
     }
 }

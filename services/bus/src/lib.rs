@@ -10,6 +10,7 @@
 
 pub mod args;
 pub mod health;
+pub mod latency_log;
 pub mod membership;
 pub mod replay;
 pub mod rpc;

@@ -8,8 +8,8 @@
 //! [`Watermark`] at every gyro period, so the filter finishes each gyro epoch as soon as its
 //! interval is covered instead of waiting for the next frame.
 
+use crate::latency_log::LatencyLog;
 use std::fmt::Debug;
-use std::path::PathBuf;
 use std::time::{Duration, SystemTime};
 
 use iceoryx2::prelude::ZeroCopySend;
@@ -71,44 +71,6 @@ pub struct ReplaySettings {
     pub watermark_period_ns: Option<i64>,
 }
 
-/// The send log `seq,time_ns,wall_ns` of a replay (latency measurements), written as it goes
-/// through a buffer: held in memory it would grow by a line a message for the whole run.
-pub struct SendLog {
-    path: PathBuf,
-    out: std::io::BufWriter<std::fs::File>,
-}
-
-impl SendLog {
-    /// Creates the log at `path` (and its directory).
-    pub fn create(path: &std::path::Path) -> Result<SendLog, String> {
-        use std::io::Write;
-        let io = |e: std::io::Error| format!("{}: {e}", path.display());
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).map_err(io)?;
-        }
-        let mut out = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
-        writeln!(out, "seq,time_ns,wall_ns").map_err(io)?;
-        Ok(SendLog {
-            path: path.to_path_buf(),
-            out,
-        })
-    }
-
-    fn record(&mut self, seq: u64, time_ns: i64, wall_ns: i64) -> Result<(), String> {
-        use std::io::Write;
-        writeln!(self.out, "{seq},{time_ns},{wall_ns}")
-            .map_err(|e| format!("{}: {e}", self.path.display()))
-    }
-
-    /// Flushes the log.
-    pub fn finish(mut self) -> Result<(), String> {
-        use std::io::Write;
-        self.out
-            .flush()
-            .map_err(|e| format!("{}: {e}", self.path.display()))
-    }
-}
-
 /// What a replay did.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ReplayReport {
@@ -152,7 +114,7 @@ pub fn replay<T: Replayed>(
     watermark: Option<&Sender<Watermark>>,
     messages: &[T],
     settings: &ReplaySettings,
-    mut log: Option<&mut SendLog>,
+    mut log: Option<&mut LatencyLog>,
 ) -> Result<ReplayReport, BusError> {
     data.wait_for_subscribers(settings.consumers, settings.timeout)?;
     end.wait_for_subscribers(settings.consumers, settings.timeout)?;
@@ -207,7 +169,12 @@ pub fn replay<T: Replayed>(
         data.health.counters(&report.counters);
         data.health.progress(m.time_ns());
         if let Some(l) = log.as_deref_mut()
-            && let Err(e) = l.record(m.seq(), m.time_ns(), unix_ns(SystemTime::now()))
+            && let Err(e) = l.record(format_args!(
+                "{},{},{}",
+                m.seq(),
+                m.time_ns(),
+                unix_ns(SystemTime::now())
+            ))
         {
             tracing::error!("latency log: {e}; no longer logged");
             log = None;
@@ -291,7 +258,7 @@ pub fn replay_node<T: Replayed>(
         .node
         .latency_log
         .as_deref()
-        .map(SendLog::create)
+        .map(|p| LatencyLog::create(p, "seq,time_ns,wall_ns"))
         .transpose()?;
     let report = replay(
         &data,

@@ -12,6 +12,7 @@ use clap::Parser;
 use std::collections::{HashMap, VecDeque};
 
 use padstream::nodes::buffers::Shrinkable;
+use padstream_bus::latency_log::LatencyLog;
 
 use anyhow::Context;
 use padstream::launch::NodeKind;
@@ -52,7 +53,7 @@ impl FilterPorts {
         done: bool,
         gone: bool,
         batch: &mut Vec<wire::AttitudeEstimate>,
-        mut receipts: Option<&mut ReceiptLog>,
+        mut receipts: Option<&mut LatencyLog>,
     ) -> anyhow::Result<StreamState> {
         self.end.clear_wakeups();
         self.rx.clear_wakeups();
@@ -60,7 +61,8 @@ impl FilterPorts {
         batch.clear();
         while let Some(m) = self.rx.try_receive()? {
             if let Some(r) = receipts.as_deref_mut() {
-                r.record(m.time_ns, unix_ns())?;
+                r.record(format_args!("{},{}", m.time_ns, unix_ns()))
+                    .map_err(anyhow::Error::msg)?;
             }
             batch.push(m);
         }
@@ -199,8 +201,9 @@ fn main() -> anyhow::Result<()> {
         .node
         .latency_log
         .as_deref()
-        .map(ReceiptLog::create)
-        .transpose()?;
+        .map(|p| LatencyLog::create(p, "time_ns,wall_ns"))
+        .transpose()
+        .map_err(anyhow::Error::msg)?;
     let mut batch = Vec::new();
     let mut progress = Progress::default();
     let mut segments: HashMap<u64, SegmentBuilder> = HashMap::new();
@@ -439,7 +442,7 @@ fn main() -> anyhow::Result<()> {
             .with_context(|| format!("writing {}", path.display()))?;
     }
     if let Some(r) = receipts {
-        r.finish()?;
+        r.finish().map_err(anyhow::Error::msg)?;
     }
     // The launcher adds the nodes' counters and its supervision record, and commits it.
     let tuning = launch_tuning(&launch)?;
@@ -490,44 +493,5 @@ impl Progress {
             println!("{{\"progress_ns\":{mission_ns}}}");
             self.last = Some(Instant::now());
         }
-    }
-}
-
-/// The receive log `time_ns,wall_ns` (see `padstream::nodes::latency`), written as it goes
-/// through a buffer: held in memory it would grow by a line an epoch for the whole run.
-struct ReceiptLog {
-    path: std::path::PathBuf,
-    out: std::io::BufWriter<std::fs::File>,
-}
-
-impl ReceiptLog {
-    fn create(path: &std::path::Path) -> anyhow::Result<ReceiptLog> {
-        use std::io::Write;
-        let open = || -> std::io::Result<std::io::BufWriter<std::fs::File>> {
-            if let Some(dir) = path.parent() {
-                std::fs::create_dir_all(dir)?;
-            }
-            let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
-            writeln!(out, "time_ns,wall_ns")?;
-            Ok(out)
-        };
-        let out = open().with_context(|| format!("creating the latency log {}", path.display()))?;
-        Ok(ReceiptLog {
-            path: path.to_path_buf(),
-            out,
-        })
-    }
-
-    fn record(&mut self, time_ns: i64, wall_ns: i64) -> anyhow::Result<()> {
-        use std::io::Write;
-        writeln!(self.out, "{time_ns},{wall_ns}")
-            .with_context(|| format!("writing the latency log {}", self.path.display()))
-    }
-
-    fn finish(mut self) -> anyhow::Result<()> {
-        use std::io::Write;
-        self.out
-            .flush()
-            .with_context(|| format!("writing the latency log {}", self.path.display()))
     }
 }

@@ -161,14 +161,7 @@ impl SoakMonitor {
 
 /// Whether `pid` is a child of this process (a pid of an ended node may have been reused).
 fn is_our_child(pid: u32) -> bool {
-    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
-        return false;
-    };
-    let ppid = stat
-        .rfind(')')
-        .and_then(|i| stat[i + 1..].split_whitespace().nth(1))
-        .and_then(|p| p.parse::<u32>().ok());
-    ppid == Some(std::process::id())
+    process_stats::parent(pid) == Some(std::process::id())
 }
 
 impl Monitor for SoakMonitor {
