@@ -69,6 +69,9 @@ fn dissertation_cases_recover_their_noise() {
             for a in analyse(&series, &[0, 1, 2], &TauGrid::Octave, 1 << 14) {
                 let f = &a.fit;
                 let ctx = format!("{case} seed {seed} {}", a.axis);
+                // No case has a bias instability: the significance rule must not report one
+                // (src/noise/fit.rs: a flat floor that carries half of σ² somewhere).
+                assert_eq!(f.bias_instability, None, "{ctx}: B reported");
                 let present = |name: &str, got: f64, want: f64, tol: f64| {
                     let err = got / want - 1.0;
                     assert!(err.abs() < tol, "{ctx} {name}: {err:+.3}");
@@ -99,9 +102,13 @@ fn dissertation_cases_recover_their_noise() {
                         0.05,
                         &|t| 1.0 / t,
                     ),
-                    ("B", f.bias_instability.value, 0.0, 0.0, &|_| {
-                        2.0 * std::f64::consts::LN_2 / std::f64::consts::PI
-                    }),
+                    (
+                        "B",
+                        f.bias_instability.map_or(0.0, |b| b.value),
+                        0.0,
+                        0.0,
+                        &|_| 2.0 * std::f64::consts::LN_2 / std::f64::consts::PI,
+                    ),
                     (
                         "K",
                         f.rate_random_walk.value,

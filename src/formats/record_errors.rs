@@ -46,6 +46,17 @@ pub enum ReadError {
         /// The first rejection, `file:line: reason`.
         first: Option<String>,
     },
+    /// Every record was read, but the data as a whole cannot serve (too few samples, a
+    /// constant channel, an option that does not fit the file).
+    #[error("{file}: {}{reason}", column.as_ref().map(|c| format!("column `{c}`: ")).unwrap_or_default())]
+    Unusable {
+        /// The file.
+        file: String,
+        /// The column, when one is at fault.
+        column: Option<String>,
+        /// What is wrong.
+        reason: String,
+    },
 }
 
 /// Why a record was rejected; the names are what `summary.json` counts.

@@ -44,8 +44,14 @@ pub struct NoiseFit {
     pub angle_white_noise: Coefficient,
     /// Angle random walk N, rad/s^½.
     pub angle_random_walk: Coefficient,
-    /// Bias instability B, rad/s (0 when absent).
-    pub bias_instability: Coefficient,
+    /// Bias instability B, rad/s; `None` unless significant: its flat floor must carry more
+    /// than half of the fitted σ² at some τ the data pin (EDF ≥ 20) and the value exceed
+    /// twice its 1-sigma.
+    /// Otherwise the fit is redone without it (so Q, N, K are not traded against a B the data
+    /// do not show) and the rejected value kept in `bias_instability_rejected`.
+    pub bias_instability: Option<Coefficient>,
+    /// The bias instability a free fit found and the significance rule rejected.
+    pub bias_instability_rejected: Option<Coefficient>,
     /// Rate random walk K, rad/s^{3/2}.
     pub rate_random_walk: Coefficient,
     /// The region procedure's values (`None` where the noise dominates nowhere).
@@ -55,6 +61,9 @@ pub struct NoiseFit {
     /// Weighted residual `Σ w (σ² − model)²` per grid point (≈ 1 for a good fit).
     pub reduced_chi_square: f64,
 }
+
+/// The EDF from which an Allan variance counts as measured for the bias-instability rule.
+const PINNED_EDF: f64 = 20.0;
 
 const TYPES: [NoiseType; 4] = [
     NoiseType::AngleWhiteNoise,
@@ -106,9 +115,9 @@ fn solve(points: &[(f64, f64, f64)], active: &[usize]) -> Option<(Vec<f64>, Vec<
 
 /// Non-negative least squares by enumeration of the 15 non-empty term subsets (four unknowns
 /// make that exact and cheap): the feasible subset with the least weighted residual.
-fn nnls(points: &[(f64, f64, f64)]) -> ([f64; 4], [f64; 4], f64) {
+fn nnls(points: &[(f64, f64, f64)], allowed: u32) -> ([f64; 4], [f64; 4], f64) {
     let mut best: Option<([f64; 4], [f64; 4], f64)> = None;
-    for mask in 1u32..16 {
+    for mask in (1u32..16).filter(|m| m & !allowed == 0) {
         let active: Vec<usize> = (0..4).filter(|i| mask & (1 << i) != 0).collect();
         let Some((x, var, cost)) = solve(points, &active) else {
             continue;
@@ -132,28 +141,30 @@ fn nnls(points: &[(f64, f64, f64)]) -> ([f64; 4], [f64; 4], f64) {
 /// Fits the coefficients to `points`, an overlapping Allan deviation of `n` angle points.
 pub fn fit(points: &[AllanPoint], n: usize) -> NoiseFit {
     let usable: Vec<&AllanPoint> = points.iter().filter(|p| p.adev > 0.0).collect();
-    // Pass 1: weights from the white-frequency EDF; pass 2: from the dominant term's.
-    let mut weights: Vec<f64> = usable
-        .iter()
-        .map(|p| edf(NoiseType::AngleRandomWalk, n, p.m) / (2.0 * p.adev.powi(4)))
-        .collect();
-    let mut result = ([0.0; 4], [0.0; 4], 0.0);
-    for _ in 0..2 {
-        let data: Vec<(f64, f64, f64)> = usable
-            .iter()
-            .zip(&weights)
-            .map(|(p, &w)| (p.tau, p.adev * p.adev, w))
-            .collect();
-        result = nnls(&data);
-        weights = usable
-            .iter()
-            .map(|p| {
-                let dominant = dominant(&result.0, p.tau);
-                let model = model(&result.0, p.tau).max(f64::MIN_POSITIVE);
-                edf(TYPES[dominant], n, p.m) / (2.0 * model * model)
-            })
-            .collect();
-    }
+    let free = two_pass(&usable, n, 0b1111);
+    let sigma_b2 = free.1[2].sqrt();
+    // Where few terms enter (long τ) an angle random walk's scatter can look flat: the floor
+    // must show where the data pin σ² (EDF ≥ 20, σ² known to ±32 %).
+    let b_dominates = usable.iter().any(|p| {
+        let f = basis(p.tau);
+        let pinned = edf(TYPES[dominant(&free.0, p.tau)], n, p.m) >= PINNED_EDF;
+        pinned && free.0[2] * f[2] > 0.5 * model(&free.0, p.tau)
+    });
+    // σ(B) from σ(B²) as in `coefficient` below.
+    let b = free.0[2].sqrt();
+    let b_sigma = if b > 0.0 { sigma_b2 / (2.0 * b) } else { 0.0 };
+    let significant = b > 0.0 && b_dominates && b > 2.0 * b_sigma;
+    let (result, rejected) = if significant || b == 0.0 {
+        (free, None)
+    } else {
+        (
+            two_pass(&usable, n, 0b1011),
+            Some(Coefficient {
+                value: b,
+                sigma: b_sigma,
+            }),
+        )
+    };
     let (x, var, cost) = result;
     let coefficient = |i: usize| {
         let value = x[i].sqrt();
@@ -204,12 +215,40 @@ pub fn fit(points: &[AllanPoint], n: usize) -> NoiseFit {
     NoiseFit {
         angle_white_noise: coefficient(0),
         angle_random_walk: coefficient(1),
-        bias_instability: coefficient(2),
+        bias_instability: (x[2] > 0.0).then(|| coefficient(2)),
+        bias_instability_rejected: rejected,
         rate_random_walk: coefficient(3),
         region_estimates,
         regions,
         reduced_chi_square: cost / usable.len().max(1) as f64,
     }
+}
+
+/// The weighted fit over the terms in `allowed` (bit i = term i), in two passes: weights from
+/// the white-frequency EDF, then from the dominant term's.
+fn two_pass(usable: &[&AllanPoint], n: usize, allowed: u32) -> ([f64; 4], [f64; 4], f64) {
+    let mut weights: Vec<f64> = usable
+        .iter()
+        .map(|p| edf(NoiseType::AngleRandomWalk, n, p.m) / (2.0 * p.adev.powi(4)))
+        .collect();
+    let mut result = ([0.0; 4], [0.0; 4], 0.0);
+    for _ in 0..2 {
+        let data: Vec<(f64, f64, f64)> = usable
+            .iter()
+            .zip(&weights)
+            .map(|(p, &w)| (p.tau, p.adev * p.adev, w))
+            .collect();
+        result = nnls(&data, allowed);
+        weights = usable
+            .iter()
+            .map(|p| {
+                let dominant = dominant(&result.0, p.tau);
+                let model = model(&result.0, p.tau).max(f64::MIN_POSITIVE);
+                edf(TYPES[dominant], n, p.m) / (2.0 * model * model)
+            })
+            .collect();
+    }
+    result
 }
 
 fn model(x: &[f64; 4], tau: f64) -> f64 {
@@ -251,7 +290,7 @@ mod tests {
         assert!((f.angle_white_noise.value / q - 1.0).abs() < 1e-9);
         assert!((f.angle_random_walk.value / n - 1.0).abs() < 1e-9);
         assert!((f.rate_random_walk.value / k - 1.0).abs() < 1e-9);
-        assert!(f.bias_instability.value < 1e-12);
+        assert_eq!(f.bias_instability, None);
         let r = f.regions[3].unwrap();
         assert!(r.tau_min > 10.0, "{r:?}");
     }

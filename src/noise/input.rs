@@ -1,15 +1,17 @@
-//! Gyro data for the noise analysis, from the telemetry files.
+//! Data for the noise analysis: the types every reader fills, padstream gyro files, and the
+//! splitting of sample times into contiguous runs.
 //!
-//! Three layouts are read: `padstream-gyro/1` and `padstream-telemetry-gyro/1` files
-//! (docs/formats.md), and plain
-//! CSV with `#` comment lines, a column line, a time column `t_s` (s) or `time_ns` (ns), and
-//! three rate columns named `*_rad_s` or three angle columns named `*_rad` (the layout of
-//! recorded IMU data such as `../shared/testdata/real_gyro/`). Samples must be evenly spaced;
-//! a hole in time (or an invalid sample) starts a new segment, so no difference spans it.
+//! Layouts: `padstream-gyro/1` and `padstream-telemetry-gyro/1` files (docs/formats.md), and
+//! plain column files ([`super::columns`]: Stable32-style single columns such as PHASE.DAT,
+//! whitespace or CSV tables with a column line, with or without a time column). Jittered time
+//! stamps count as uniform samples; a hole of more than [`HOLE`] τ0 (or an invalid sample)
+//! starts a new segment, so no difference spans it.
 
 use std::path::Path;
 
 use padstream_messages::GyroStatus;
+
+use serde::Serialize;
 
 use super::allan::{Series, integrate};
 use crate::formats::record_errors::ReadError;
@@ -17,47 +19,145 @@ use crate::formats::sensor_input::parse_gyro_input;
 use crate::formats::validation::InputOptions;
 use crate::telemetry::GyroSample;
 
-/// How the three data columns are to be read.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum InputKind {
-    /// Angle (rad): readouts, or increments in a `padstream-gyro/1` file.
-    Angle,
-    /// Rate (rad/s).
+/// What the data values are (the gyro analogy: angle ↔ phase, rate ↔ fractional frequency).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DataKind {
+    /// Phase (time deviation, s, or any unit): analysed as given.
+    Phase,
+    /// Fractional frequency (dimensionless): integrated to phase.
+    Frequency,
+    /// Angular rate (`--units`, default rad/s): integrated to angle.
     Rate,
+    /// Angle readouts (`--units`, default rad).
+    Angle,
+    /// Angle increments per sample (`--units`, default rad): summed to angle.
+    Increment,
 }
 
-/// Three axes of gyro data in contiguous segments.
+impl DataKind {
+    /// Whether the data are a gyro's, so that the fit is a filter's noise in SI units.
+    pub fn is_gyro(self) -> bool {
+        matches!(self, DataKind::Rate | DataKind::Angle | DataKind::Increment)
+    }
+}
+
+/// The unit of gyro values: SI value = value × `angle` / `time`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Units {
+    /// Radians per unit of angle.
+    pub angle: f64,
+    /// Seconds per unit of time (1 for angle or increment data).
+    pub time: f64,
+    /// As written, e.g. `deg/h`.
+    pub text: &'static str,
+}
+
+impl Units {
+    /// Parses `rad|deg|arcsec` (angle, increment) or `rad|deg|arcsec` `/s|/h` (rate).
+    pub fn parse(text: &str, kind: DataKind) -> Result<Units, String> {
+        let (a, t) = match text.trim().split_once('/') {
+            Some((a, t)) => (a.trim(), Some(t.trim())),
+            None => (text.trim(), None),
+        };
+        let (angle, aname) = match a {
+            "rad" => (1.0, "rad"),
+            "deg" => (std::f64::consts::PI / 180.0, "deg"),
+            "arcsec" => (std::f64::consts::PI / 648_000.0, "arcsec"),
+            _ => {
+                return Err(format!(
+                    "unknown angle unit `{a}` in `{text}` (rad, deg, arcsec)"
+                ));
+            }
+        };
+        let (time, tname) = match t {
+            None => (1.0, ""),
+            Some("s") => (1.0, "/s"),
+            Some("h") => (3600.0, "/h"),
+            Some(t) => return Err(format!("unknown time unit `{t}` in `{text}` (s, h)")),
+        };
+        match (kind, t.is_some()) {
+            (DataKind::Rate, false) => Err(format!(
+                "`{text}` is an angle; rate data need an angle per time, e.g. deg/h"
+            )),
+            (DataKind::Angle | DataKind::Increment, true) => Err(format!(
+                "`{text}` is a rate; {} data need an angle unit (rad, deg, arcsec)",
+                if kind == DataKind::Angle {
+                    "angle"
+                } else {
+                    "increment"
+                }
+            )),
+            (DataKind::Phase | DataKind::Frequency, _) => Err(format!(
+                "--units applies to gyro data (rate, angle, increment), not to {} data",
+                if kind == DataKind::Phase {
+                    "phase"
+                } else {
+                    "frequency"
+                }
+            )),
+            _ => {
+                let text: &'static str = match (aname, tname) {
+                    ("rad", "") => "rad",
+                    ("deg", "") => "deg",
+                    ("arcsec", "") => "arcsec",
+                    ("rad", "/s") => "rad/s",
+                    ("deg", "/s") => "deg/s",
+                    ("arcsec", "/s") => "arcsec/s",
+                    ("rad", _) => "rad/h",
+                    ("deg", _) => "deg/h",
+                    _ => "arcsec/h",
+                };
+                Ok(Units { angle, time, text })
+            }
+        }
+    }
+
+    /// Radians (per second).
+    pub const SI: Units = Units {
+        angle: 1.0,
+        time: 1.0,
+        text: "rad, rad/s",
+    };
+}
+
+/// Channels of data (the axes of a gyro, or the columns of a file) in contiguous segments.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GyroSeries {
     /// Sample interval, s.
     pub tau0: f64,
-    /// Per axis, the angle (phase) segments.
-    pub axes: [Series; 3],
-    /// Per axis, the rate segments (rad/s), for the PSD.
-    pub rates: [Vec<Vec<f64>>; 3],
+    /// The channels' names: `x`, `y`, `z` for gyro files, the column names otherwise.
+    pub names: Vec<String>,
+    /// Per channel, the phase segments (rad for gyro data).
+    pub axes: Vec<Series>,
+    /// Per channel, the rate (frequency) segments (rad/s for gyro data), for the PSD.
+    pub rates: Vec<Vec<Vec<f64>>>,
+    /// What the values were.
+    pub kind: DataKind,
     /// Where the data came from, and how many samples and segments.
     pub description: String,
 }
 
-fn format_err(file: &str, line: usize, column: Option<&str>, reason: String) -> ReadError {
-    ReadError::Format {
-        file: file.to_string(),
-        line,
-        column: column.map(str::to_string),
-        reason,
-    }
+/// Sample times split into runs: a spacing more than [`HOLE`] × τ0 is a hole; anything less
+/// (jittered stamps of a logged rate) counts as the next uniform sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Runs {
+    /// The sample interval: `--tau0`, or the mean spacing within runs.
+    pub tau0: f64,
+    /// Index ranges of the runs.
+    pub ranges: Vec<std::ops::Range<usize>>,
+    /// The largest |spacing − τ0| / τ0 inside a run.
+    pub max_jitter: f64,
 }
 
-/// Splits sample times into runs of `tau0` spacing (tolerance 1 % of τ0) and returns the runs'
-/// index ranges and τ0 (the median spacing).
-fn runs(times_s: &[f64]) -> (f64, Vec<std::ops::Range<usize>>) {
-    let mut d: Vec<f64> = times_s.windows(2).map(|w| w[1] - w[0]).collect();
-    d.sort_by(f64::total_cmp);
-    let tau0 = d.get(d.len() / 2).copied().unwrap_or(0.0);
+/// A spacing above this many τ0 splits the data.
+pub const HOLE: f64 = 1.5;
+
+fn split(times_s: &[f64], tau0: f64) -> Vec<std::ops::Range<usize>> {
     let mut out = Vec::new();
     let mut start = 0;
     for i in 1..times_s.len() {
-        if ((times_s[i] - times_s[i - 1]) - tau0).abs() > 0.01 * tau0 {
+        if times_s[i] - times_s[i - 1] > HOLE * tau0 {
             out.push(start..i);
             start = i;
         }
@@ -65,23 +165,72 @@ fn runs(times_s: &[f64]) -> (f64, Vec<std::ops::Range<usize>>) {
     if !times_s.is_empty() {
         out.push(start..times_s.len());
     }
-    (tau0, out)
+    out
 }
 
-fn build(tau0: f64, segments: Vec<[Vec<f64>; 3]>, kind: InputKind, what: String) -> GyroSeries {
-    let mut axes: [Series; 3] = std::array::from_fn(|_| Series {
-        tau0,
-        segments: Vec::new(),
+/// Splits increasing sample times into runs. Without `tau0` it is the mean spacing inside the
+/// runs (a first split at 1.5 × the median spacing): the median of jittered stamps is not the
+/// rate they were logged at, their mean is.
+pub fn runs(times_s: &[f64], tau0: Option<f64>) -> Runs {
+    let tau0 = tau0.unwrap_or_else(|| {
+        let mut d: Vec<f64> = times_s.windows(2).map(|w| w[1] - w[0]).collect();
+        d.sort_by(f64::total_cmp);
+        let median = d.get(d.len() / 2).copied().unwrap_or(0.0);
+        let (span, steps) = split(times_s, median)
+            .iter()
+            .filter(|r| r.len() > 1)
+            .fold((0.0, 0usize), |(s, k), r| {
+                (s + times_s[r.end - 1] - times_s[r.start], k + r.len() - 1)
+            });
+        if steps > 0 {
+            span / steps as f64
+        } else {
+            median
+        }
     });
-    let mut rates: [Vec<Vec<f64>>; 3] = Default::default();
+    let ranges = split(times_s, tau0);
+    let max_jitter = ranges
+        .iter()
+        .flat_map(|r| times_s[r.clone()].windows(2))
+        .map(|w| ((w[1] - w[0]) - tau0).abs() / tau0)
+        .fold(0.0, f64::max);
+    Runs {
+        tau0,
+        ranges,
+        max_jitter,
+    }
+}
+
+/// Builds the channels from their values per segment: phase-like values are the phase,
+/// frequency-like values are integrated (see [`super::allan::integrate`]), increments summed.
+pub(crate) fn build(
+    tau0: f64,
+    names: Vec<String>,
+    segments: Vec<Vec<Vec<f64>>>,
+    kind: DataKind,
+    what: String,
+) -> GyroSeries {
+    let k = names.len();
+    let mut axes: Vec<Series> = (0..k)
+        .map(|_| Series {
+            tau0,
+            segments: Vec::new(),
+        })
+        .collect();
+    let mut rates: Vec<Vec<Vec<f64>>> = vec![Vec::new(); k];
     for seg in segments {
-        for (axis, values) in seg.into_iter().enumerate() {
+        for (axis, values) in seg.into_iter().enumerate().take(k) {
             match kind {
-                InputKind::Rate => {
+                DataKind::Rate | DataKind::Frequency => {
                     axes[axis].segments.push(integrate(tau0, &values));
                     rates[axis].push(values);
                 }
-                InputKind::Angle => {
+                DataKind::Increment => {
+                    let rate: Vec<f64> = values.iter().map(|v| v / tau0).collect();
+                    axes[axis].segments.push(integrate(tau0, &rate));
+                    rates[axis].push(rate);
+                }
+                DataKind::Angle | DataKind::Phase => {
                     rates[axis].push(values.windows(2).map(|w| (w[1] - w[0]) / tau0).collect());
                     axes[axis].segments.push(values);
                 }
@@ -90,18 +239,33 @@ fn build(tau0: f64, segments: Vec<[Vec<f64>; 3]>, kind: InputKind, what: String)
     }
     GyroSeries {
         tau0,
+        names,
         axes,
         rates,
+        kind,
         description: what,
     }
 }
 
-/// Reads gyro data from `path` (any layout); `kind` overrides the column interpretation of
-/// a plain CSV. padstream gyro files (simulator or mission telemetry) are validated record by
-/// record under `options`.
-pub fn read_gyro(
+/// How a plain column file is to be read (`padstream noise` options).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ReadSpec {
+    /// What the values are; inferred from `*_rad_s` / `*_rad` column names if absent.
+    pub kind: Option<DataKind>,
+    /// Data columns by name or 1-based index; all `*_rad_s` (else `*_rad`) columns, or the
+    /// only non-time column, if empty.
+    pub columns: Vec<String>,
+    /// Sample interval, s; required without a time column.
+    pub tau0: Option<f64>,
+    /// Unit of gyro values (default rad, rad/s).
+    pub units: Option<String>,
+}
+
+/// Reads data for the noise analysis from `path`: a padstream gyro file (validated record by
+/// record under `options`, increments in rad), or a plain column file read by `spec`.
+pub fn read_input(
     path: &Path,
-    kind: Option<InputKind>,
+    spec: &ReadSpec,
     options: &InputOptions,
 ) -> Result<GyroSeries, ReadError> {
     let file = path.display().to_string();
@@ -110,150 +274,32 @@ pub fn read_gyro(
     if bytes.starts_with(b"# padstream-gyro/") || bytes.starts_with(b"# padstream-telemetry-gyro/")
     {
         let input = parse_gyro_input(&bytes, &file, options)?;
-        return Ok(from_samples(&input.records, &file));
+        let data = from_samples(&input.records, &file);
+        super::columns::check_channels(&data, &file, input.records.len())?;
+        return Ok(data);
     }
-    let text = String::from_utf8_lossy(&bytes);
-    if let Some((i, _)) = text
-        .lines()
-        .enumerate()
-        .find(|(_, l)| crate::formats::bounded_read::oversize(l.as_bytes(), limit))
-    {
-        return Err(format_err(
-            &file,
-            i + 1,
-            None,
-            crate::formats::bounded_read::oversize_reason(limit),
-        ));
-    }
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.starts_with('#'));
-    let Some((hline, header)) = lines.next() else {
-        return Err(format_err(&file, 1, None, "no column line".into()));
+    super::columns::read_columns(&bytes, &file, spec, limit)
+}
+
+/// Reads gyro data from `path` (any layout); `kind` overrides the column interpretation of
+/// a plain CSV (the `--gyro` form of `padstream noise`).
+pub fn read_gyro(
+    path: &Path,
+    kind: Option<DataKind>,
+    options: &InputOptions,
+) -> Result<GyroSeries, ReadError> {
+    let spec = ReadSpec {
+        kind,
+        ..ReadSpec::default()
     };
-    let names: Vec<&str> = header.split(',').map(str::trim).collect();
-    let time_col = names
-        .iter()
-        .position(|n| *n == "t_s" || *n == "time_ns")
-        .ok_or_else(|| {
-            format_err(
-                &file,
-                hline + 1,
-                None,
-                "no time column `t_s` or `time_ns`".into(),
-            )
-        })?;
-    let time_scale = if names[time_col] == "time_ns" {
-        1e-9
-    } else {
-        1.0
-    };
-    let rate_cols: Vec<usize> = (0..names.len())
-        .filter(|&i| names[i].ends_with("_rad_s"))
-        .collect();
-    let angle_cols: Vec<usize> = (0..names.len())
-        .filter(|&i| names[i].ends_with("_rad") && !names[i].ends_with("_rad_s"))
-        .collect();
-    let (cols, kind) = match kind {
-        Some(InputKind::Rate) => (rate_cols, InputKind::Rate),
-        Some(InputKind::Angle) => (angle_cols, InputKind::Angle),
-        None if rate_cols.len() == 3 => (rate_cols, InputKind::Rate),
-        None => (angle_cols, InputKind::Angle),
-    };
-    if cols.len() != 3 {
-        return Err(format_err(
-            &file,
-            hline + 1,
-            None,
-            format!(
-                "expected three {} columns, found {} in `{header}`",
-                if kind == InputKind::Rate {
-                    "`*_rad_s` rate"
-                } else {
-                    "`*_rad` angle"
-                },
-                cols.len()
-            ),
-        ));
-    }
-    let mut times = Vec::new();
-    let mut values: [Vec<f64>; 3] = Default::default();
-    for (i, line) in lines {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let fields: Vec<&str> = line.split(',').collect();
-        if fields.len() != names.len() {
-            return Err(format_err(
-                &file,
-                i + 1,
-                None,
-                format!("{} fields, expected {}", fields.len(), names.len()),
-            ));
-        }
-        let num = |c: usize| -> Result<f64, ReadError> {
-            let v: f64 = fields[c].trim().parse().map_err(|_| {
-                format_err(
-                    &file,
-                    i + 1,
-                    Some(names[c]),
-                    format!("`{}` is not a number", fields[c]),
-                )
-            })?;
-            if v.is_finite() {
-                Ok(v)
-            } else {
-                Err(format_err(
-                    &file,
-                    i + 1,
-                    Some(names[c]),
-                    format!("`{}` is not finite", fields[c]),
-                ))
-            }
-        };
-        let t = num(time_col)? * time_scale;
-        if let Some(&prev) = times.last()
-            && t <= prev
-        {
-            return Err(format_err(
-                &file,
-                i + 1,
-                Some(names[time_col]),
-                format!("time {t} s does not increase (previous {prev} s)"),
-            ));
-        }
-        times.push(t);
-        for (a, &c) in cols.iter().enumerate() {
-            values[a].push(num(c)?);
-        }
-    }
-    if times.len() < 3 {
-        return Err(format_err(
-            &file,
-            text.lines().count(),
-            None,
-            "fewer than 3 samples".into(),
-        ));
-    }
-    let (tau0, ranges) = runs(&times);
-    let n = times.len();
-    let segments: Vec<[Vec<f64>; 3]> = ranges
-        .iter()
-        .map(|r| std::array::from_fn(|a| values[a][r.clone()].to_vec()))
-        .collect();
-    let what = format!(
-        "{file}: {n} samples, τ0 = {tau0} s, {} segment(s)",
-        segments.len()
-    );
-    Ok(build(tau0, segments, kind, what))
+    read_input(path, &spec, options)
 }
 
 /// The angle series of `padstream-gyro/1` samples: increments summed per contiguous run of
 /// valid samples.
 pub fn from_samples(samples: &[GyroSample], file: &str) -> GyroSeries {
-    let mut segments: Vec<[Vec<f64>; 3]> = Vec::new();
-    let mut current: Option<[Vec<f64>; 3]> = None;
+    let mut segments: Vec<Vec<Vec<f64>>> = Vec::new();
+    let mut current: Option<Vec<Vec<f64>>> = None;
     let mut expected_start = None;
     let mut intervals: Vec<i64> = samples.iter().map(|s| s.interval_ns).collect();
     intervals.sort_unstable();
@@ -264,7 +310,7 @@ pub fn from_samples(samples: &[GyroSample], file: &str) -> GyroSeries {
             segments.extend(current.take());
         }
         if s.status == GyroStatus::Valid && s.interval_ns == interval {
-            let seg = current.get_or_insert_with(|| [vec![0.0], vec![0.0], vec![0.0]]);
+            let seg = current.get_or_insert_with(|| vec![vec![0.0], vec![0.0], vec![0.0]]);
             for (a, axis) in seg.iter_mut().enumerate() {
                 let last = axis[axis.len() - 1];
                 axis.push(last + s.angle_increment_rad[a]);
@@ -279,5 +325,6 @@ pub fn from_samples(samples: &[GyroSample], file: &str) -> GyroSeries {
         samples.len(),
         segments.len()
     );
-    build(tau0, segments, InputKind::Angle, what)
+    let names = ["x", "y", "z"].map(String::from).to_vec();
+    build(tau0, names, segments, DataKind::Angle, what)
 }

@@ -3,7 +3,12 @@
 //! ([`crate::sensors::gyro_model::GyroNoise`]) fitted to them.
 
 pub mod allan;
+pub mod columns;
+pub mod deviations;
+pub mod edf;
 pub mod fit;
 pub mod input;
+pub mod noise_id;
 pub mod psd;
 pub mod report;
+pub mod table;

@@ -4,13 +4,15 @@
 
 use serde::Serialize;
 
-use super::allan::{AllanPoint, NoiseType, TauGrid, allan, confidence_interval, edf};
+use super::allan::{AllanPoint, TauGrid, allan};
+use super::deviations::Deviation;
 use super::fit::{NoiseFit, fit};
 use super::input::GyroSeries;
 use super::psd::{Psd, PsdFit, fit_psd, welch};
+use super::table::{DeviationRow, deviation_table};
 use crate::sensors::gyro_model::GyroNoise;
 
-/// Axis names, body frame.
+/// Axis names of gyro files, body frame.
 pub const AXES: [&str; 3] = ["x", "y", "z"];
 
 /// One row of the Allan table.
@@ -20,7 +22,8 @@ pub struct AllanRow {
     pub tau: f64,
     /// Overlapping Allan deviation, rad/s.
     pub adev: f64,
-    /// 1-sigma confidence interval, rad/s.
+    /// 1-sigma confidence interval, rad/s (the OADEV table's: noise identified per τ, Greenhall
+    /// EDF).
     pub ci_low: f64,
     /// See `ci_low`.
     pub ci_high: f64,
@@ -37,8 +40,8 @@ pub struct AllanRow {
 /// The analysis of one axis.
 #[derive(Debug, Clone, Serialize)]
 pub struct AxisAnalysis {
-    /// `x`, `y` or `z`.
-    pub axis: &'static str,
+    /// The channel: `x`, `y` or `z` for gyro files, else the column's name.
+    pub axis: String,
     /// The Allan table.
     pub allan: Vec<AllanRow>,
     /// Coefficients from the Allan deviation.
@@ -50,24 +53,7 @@ pub struct AxisAnalysis {
     pub psd: Psd,
 }
 
-fn noise_type_at(fit: &NoiseFit, tau: f64) -> NoiseType {
-    let q = fit.angle_white_noise.value;
-    let n = fit.angle_random_walk.value;
-    let b = fit.bias_instability.value;
-    let k = fit.rate_random_walk.value;
-    let terms = [
-        (NoiseType::AngleWhiteNoise, 3.0 * q * q / (tau * tau)),
-        (NoiseType::AngleRandomWalk, n * n / tau),
-        (NoiseType::BiasInstability, 0.4413 * b * b),
-        (NoiseType::RateRandomWalk, k * k * tau / 3.0),
-    ];
-    terms
-        .iter()
-        .max_by(|a, b| a.1.total_cmp(&b.1))
-        .map_or(NoiseType::AngleRandomWalk, |t| t.0)
-}
-
-/// Analyses the `axes` (indices 0–2) of `data` on `grid`, with PSD segments of `psd_segment`
+/// Analyses the channels `axes` (indices into `data.names`) on `grid`, with PSD segments of `psd_segment`
 /// samples.
 pub fn analyse(
     data: &GyroSeries,
@@ -76,40 +62,32 @@ pub fn analyse(
     psd_segment: usize,
 ) -> Vec<AxisAnalysis> {
     axes.iter()
-        .filter(|&&a| a < 3)
+        .filter(|&&a| a < data.axes.len())
         .map(|&a| {
             let series = &data.axes[a];
             let points: Vec<AllanPoint> = allan(series, grid);
             let n = series.points();
             let fit = fit(&points, n);
+            let factors: Vec<usize> = points.iter().map(|p| p.m).collect();
+            let oadev = deviation_table(series, Deviation::Oadev, &factors);
             let allan = points
                 .iter()
-                .map(|p| {
-                    let kind = noise_type_at(&fit, p.tau);
-                    // Independent segments add their degrees of freedom.
-                    let dof: f64 = series
-                        .segments
-                        .iter()
-                        .filter(|s| s.len() > 2 * p.m)
-                        .map(|s| edf(kind, s.len(), p.m))
-                        .sum();
-                    let (ci_low, ci_high) = confidence_interval(p.adev, dof);
-                    AllanRow {
-                        tau: p.tau,
-                        adev: p.adev,
-                        ci_low,
-                        ci_high,
-                        edf: dof,
-                        terms: p.terms,
-                        adev_clusters: p.adev_clusters,
-                        mdev: p.mdev,
-                    }
+                .zip(&oadev)
+                .map(|(p, r)| AllanRow {
+                    tau: p.tau,
+                    adev: p.adev,
+                    ci_low: r.ci_low,
+                    ci_high: r.ci_high,
+                    edf: r.edf,
+                    terms: p.terms,
+                    adev_clusters: p.adev_clusters,
+                    mdev: p.mdev,
                 })
                 .collect();
             let psd = welch(&data.rates[a], data.tau0, psd_segment);
             let psd_fit = fit_psd(&psd, data.tau0);
             AxisAnalysis {
-                axis: AXES[a],
+                axis: data.names[a].clone(),
                 allan,
                 fit,
                 psd_fit,
@@ -117,6 +95,40 @@ pub fn analyse(
             }
         })
         .collect()
+}
+
+/// One requested deviation of one channel.
+#[derive(Debug, Clone, Serialize)]
+pub struct DeviationTable {
+    /// Which deviation.
+    pub deviation: Deviation,
+    /// The channel's name.
+    pub axis: String,
+    /// Its rows, ascending τ.
+    pub rows: Vec<DeviationRow>,
+}
+
+/// The tables of `deviations` for the `axes` of `data` on `grid` (each deviation to its own
+/// longest τ).
+pub fn deviation_tables(
+    data: &GyroSeries,
+    axes: &[usize],
+    deviations: &[Deviation],
+    grid: &TauGrid,
+) -> Vec<DeviationTable> {
+    let mut out = Vec::new();
+    for &dev in deviations {
+        for &a in axes.iter().filter(|&&a| a < data.axes.len()) {
+            let series = &data.axes[a];
+            let factors = grid.factors(series.tau0, dev.max_factor(series.longest()));
+            out.push(DeviationTable {
+                deviation: dev,
+                axis: data.names[a].clone(),
+                rows: deviation_table(series, dev, &factors),
+            });
+        }
+    }
+    out
 }
 
 /// The filter's noise from the Allan fits: the mean over the analysed axes (one gyro model

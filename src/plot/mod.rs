@@ -19,6 +19,9 @@ use crate::sensors::gyro_model::{GyroCalibration, calibration_terms};
 use crate::telemetry::{StarlessInterval, TruthSample};
 use crate::units::ARCSEC;
 
+mod deviation;
+pub use deviation::deviation_plot;
+
 /// Why a plot could not be drawn.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
@@ -328,7 +331,7 @@ pub fn allan_deviation(
         let model = |tau: f64| {
             (3.0 * f.angle_white_noise.value.powi(2) / (tau * tau)
                 + f.angle_random_walk.value.powi(2) / tau
-                + 0.4413 * f.bias_instability.value.powi(2)
+                + 0.4413 * f.bias_instability.map_or(0.0, |b| b.value).powi(2)
                 + f.rate_random_walk.value.powi(2) * tau / 3.0)
                 .sqrt()
         };
