@@ -22,7 +22,8 @@
 //! (x_{k+m} − x_k)`, which are exact for a phase dominated by a ramp (Sterbenz), and MDEV's
 //! inner sums slide with compensated (two-sum) updates instead of the usual double cumulative
 //! sum, whose cancellation cost 4.5e-5 relative at 10⁷ points. Sums of squares go through
-//! blocked, compensated accumulation. Results are independent of the thread count.
+//! blocked, compensated accumulation over a fixed partition, so results are independent of
+//! the thread count.
 //!
 //! Segments (telemetry holes) are analysed on their own and their sums combined: nothing is
 //! differenced across a gap.
@@ -157,32 +158,138 @@ impl Sum {
 /// the blocks are added compensated.
 const BLOCK: usize = 4096;
 const LANES: usize = 8;
+/// Terms per unit of parallel work: a fixed partition (a multiple of [`BLOCK`]), so the sum,
+/// and the result, is the same on any number of cores.
+const CHUNK: usize = 1 << 18;
 
-/// `Σ_k f(k)²` over `k < len` with `f` the nested difference built by `term`, in blocks of
-/// [`LANES`] independent accumulators that the compiler vectorises.
-#[inline(always)]
-fn blocked_sum_sq(len: usize, term: impl Fn(usize) -> f64) -> f64 {
-    let mut total = Sum::default();
-    let mut start = 0;
-    while start < len {
-        let end = (start + BLOCK).min(len);
-        let mut lanes = [0.0f64; LANES];
-        let mut k = start;
-        while k + LANES <= end {
-            for (l, lane) in lanes.iter_mut().enumerate() {
-                let d = term(k + l);
-                *lane += d * d;
-            }
-            k += LANES;
+/// `Σ f(r)` over the ranges `[k·chunk, (k+1)·chunk) ∩ [0, count)`, evaluated on the machine's
+/// cores and added compensated in range order.
+fn par_chunks(count: usize, chunk: usize, f: impl Fn(std::ops::Range<usize>) -> f64 + Sync) -> f64 {
+    let cores = std::thread::available_parallelism().map_or(1, usize::from);
+    par_chunks_on(cores, count, chunk, f)
+}
+
+/// [`par_chunks`] on `threads` threads.
+fn par_chunks_on(
+    threads: usize,
+    count: usize,
+    chunk: usize,
+    f: impl Fn(std::ops::Range<usize>) -> f64 + Sync,
+) -> f64 {
+    let chunk = chunk.max(1);
+    let ranges: Vec<std::ops::Range<usize>> = (0..count)
+        .step_by(chunk)
+        .map(|s| s..(s + chunk).min(count))
+        .collect();
+    let threads = threads.min(ranges.len());
+    let parts: Vec<f64> = if threads <= 1 {
+        ranges.iter().map(|r| f(r.clone())).collect()
+    } else {
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let mut parts = vec![0.0; ranges.len()];
+        let done: Vec<Vec<(usize, f64)>> = std::thread::scope(|s| {
+            let workers: Vec<_> = (0..threads)
+                .map(|_| {
+                    s.spawn(|| {
+                        let mut mine = Vec::new();
+                        loop {
+                            let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                            let Some(r) = ranges.get(k) else { break };
+                            mine.push((k, f(r.clone())));
+                        }
+                        mine
+                    })
+                })
+                .collect();
+            workers
+                .into_iter()
+                // A worker can only panic on a bug here; its share is then recomputed below.
+                .map(|w| w.join().unwrap_or_default())
+                .collect()
+        });
+        let mut filled = vec![false; ranges.len()];
+        for (k, v) in done.into_iter().flatten() {
+            parts[k] = v;
+            filled[k] = true;
         }
-        let mut rest = 0.0;
-        while k < end {
-            let d = term(k);
-            rest += d * d;
-            k += 1;
+        for (k, r) in ranges.iter().enumerate().filter(|(k, _)| !filled[*k]) {
+            parts[k] = f(r.clone());
+        }
+        parts
+    };
+    let mut total = Sum::default();
+    for p in parts {
+        total.add(p);
+    }
+    total.value()
+}
+
+/// `Σ_k ((a_k − b_k) − (b_k − c_k))²` over equal-length slices, in blocks of [`LANES`]
+/// independent accumulators over exact-size chunks (no bounds checks), which the compiler
+/// vectorises.
+fn sum_sq_second(a: &[f64], b: &[f64], c: &[f64]) -> f64 {
+    let mut total = Sum::default();
+    for ((ba, bb), bc) in a.chunks(BLOCK).zip(b.chunks(BLOCK)).zip(c.chunks(BLOCK)) {
+        let mut lanes = [0.0f64; LANES];
+        let (ca, cb, cc) = (
+            ba.chunks_exact(LANES),
+            bb.chunks_exact(LANES),
+            bc.chunks_exact(LANES),
+        );
+        let rest: f64 = ca
+            .remainder()
+            .iter()
+            .zip(cb.remainder())
+            .zip(cc.remainder())
+            .map(|((x, y), z)| ((x - y) - (y - z)).powi(2))
+            .sum();
+        for ((xa, xb), xc) in ca.zip(cb).zip(cc) {
+            for l in 0..LANES {
+                let d = (xa[l] - xb[l]) - (xb[l] - xc[l]);
+                lanes[l] += d * d;
+            }
         }
         total.add(lanes.iter().sum::<f64>() + rest);
-        start = end;
+    }
+    total.value()
+}
+
+/// `Σ_k (Δ³_k)²` from the four equal-length slices `x_{k+3m}, x_{k+2m}, x_{k+m}, x_k`, as
+/// [`sum_sq_second`].
+fn sum_sq_third(a: &[f64], b: &[f64], c: &[f64], d: &[f64]) -> f64 {
+    let third = |w: f64, x: f64, y: f64, z: f64| {
+        let (e3, e2, e1) = (w - x, x - y, y - z);
+        (e3 - e2) - (e2 - e1)
+    };
+    let mut total = Sum::default();
+    let blocks = a
+        .chunks(BLOCK)
+        .zip(b.chunks(BLOCK))
+        .zip(c.chunks(BLOCK))
+        .zip(d.chunks(BLOCK));
+    for (((ba, bb), bc), bd) in blocks {
+        let mut lanes = [0.0f64; LANES];
+        let (ca, cb, cc, cd) = (
+            ba.chunks_exact(LANES),
+            bb.chunks_exact(LANES),
+            bc.chunks_exact(LANES),
+            bd.chunks_exact(LANES),
+        );
+        let rest: f64 = ca
+            .remainder()
+            .iter()
+            .zip(cb.remainder())
+            .zip(cc.remainder())
+            .zip(cd.remainder())
+            .map(|(((w, x), y), z)| third(*w, *x, *y, *z).powi(2))
+            .sum();
+        for (((xa, xb), xc), xd) in ca.zip(cb).zip(cc).zip(cd) {
+            for l in 0..LANES {
+                let t = third(xa[l], xb[l], xc[l], xd[l]);
+                lanes[l] += t * t;
+            }
+        }
+        total.add(lanes.iter().sum::<f64>() + rest);
     }
     total.value()
 }
@@ -194,8 +301,10 @@ fn overlapping_second(x: &[f64], m: usize) -> (f64, usize) {
         return (0.0, 0);
     }
     let len = n - 2 * m;
-    let (a, b, c) = (&x[2 * m..2 * m + len], &x[m..m + len], &x[..len]);
-    let sum = blocked_sum_sq(len, |k| (a[k] - b[k]) - (b[k] - c[k]));
+    let sum = par_chunks(len, CHUNK, |r| {
+        let (s, e) = (r.start, r.end);
+        sum_sq_second(&x[2 * m + s..2 * m + e], &x[m + s..m + e], &x[s..e])
+    });
     (sum, len)
 }
 
@@ -206,15 +315,14 @@ fn overlapping_third(x: &[f64], m: usize) -> (f64, usize) {
         return (0.0, 0);
     }
     let len = n - 3 * m;
-    let (a, b, c, d) = (
-        &x[3 * m..3 * m + len],
-        &x[2 * m..2 * m + len],
-        &x[m..m + len],
-        &x[..len],
-    );
-    let sum = blocked_sum_sq(len, |k| {
-        let (e3, e2, e1) = (a[k] - b[k], b[k] - c[k], c[k] - d[k]);
-        (e3 - e2) - (e2 - e1)
+    let sum = par_chunks(len, CHUNK, |r| {
+        let (s, e) = (r.start, r.end);
+        sum_sq_third(
+            &x[3 * m + s..3 * m + e],
+            &x[2 * m + s..2 * m + e],
+            &x[m + s..m + e],
+            &x[s..e],
+        )
     });
     (sum, len)
 }
@@ -266,35 +374,39 @@ impl Sliding {
     }
 }
 
-/// Modified Allan: `(Σ_j (Σ_{i=j}^{j+m−1} Δ²_i)² / m², N − 3m + 1)`.
+/// Modified Allan: `(Σ_j (Σ_{i=j}^{j+m−1} Δ²_i)² / m², N − 3m + 1)`. Each chunk of j starts
+/// its inner sum afresh (chunks of at least 8m terms, so that costs ≤ 1/8 more).
 fn modified(x: &[f64], m: usize) -> (f64, usize) {
     let n = x.len();
     if n < 3 * m + 1 {
         return (0.0, 0);
     }
-    let d2 = |i: usize| (x[i + 2 * m] - x[i + m]) - (x[i + m] - x[i]);
-    let mut inner = Sliding::default();
-    for i in 0..m {
-        inner.add(d2(i));
-    }
-    let mf = m as f64;
-    let mut total = Sum::default();
-    let mut block = 0.0;
-    let v = inner.value() / mf;
-    block += v * v;
     let count = n - 3 * m + 1;
-    for j in 0..count - 1 {
-        inner.add(d2(j + m));
-        inner.add(-d2(j));
-        let v = inner.value() / mf;
-        block += v * v;
-        if j % BLOCK == BLOCK - 1 {
-            total.add(block);
-            block = 0.0;
+    let mf = m as f64;
+    let sum = par_chunks(count, CHUNK.max(8 * m), |r| {
+        let d2 = |i: usize| (x[i + 2 * m] - x[i + m]) - (x[i + m] - x[i]);
+        let mut inner = Sliding::default();
+        for i in r.start..r.start + m {
+            inner.add(d2(i));
         }
-    }
-    total.add(block);
-    (total.value(), count)
+        let mut total = Sum::default();
+        let mut block = 0.0;
+        for j in r.clone() {
+            if j > r.start {
+                inner.add(d2(j - 1 + m));
+                inner.add(-d2(j - 1));
+            }
+            let v = inner.value() / mf;
+            block += v * v;
+            if (j - r.start) % BLOCK == BLOCK - 1 {
+                total.add(block);
+                block = 0.0;
+            }
+        }
+        total.add(block);
+        total.value()
+    });
+    (sum, count)
 }
 
 /// Total: OADEV's sum over `i = 1 … N − 2` on the series reflected at both ends,
@@ -315,13 +427,17 @@ fn total(x: &[f64], m: usize) -> (f64, usize) {
         }
     };
     let mi = m as isize;
-    let mut sum = Sum::default();
-    for i in 1..last {
-        let (a, b, c) = (at(i + mi), at(i), at(i - mi));
-        let d = (a - b) - (b - c);
-        sum.add(d * d);
-    }
-    (sum.value(), n - 2)
+    let sum = par_chunks(n - 2, CHUNK, |r| {
+        let mut sum = Sum::default();
+        for k in r {
+            let i = k as isize + 1;
+            let (a, b, c) = (at(i + mi), at(i), at(i - mi));
+            let d = (a - b) - (b - c);
+            sum.add(d * d);
+        }
+        sum.value()
+    });
+    (sum, n - 2)
 }
 
 /// Modified total: `(Σ_i (1/6m) Σ_{j<6m} ((S1 − 2S2 + S3)/m)², N − 3m + 1)` over the 3m-point
@@ -342,35 +458,38 @@ fn modified_total(x: &[f64], m: usize) -> (f64, usize) {
         w as f64 / 2.0
     };
     let mf = m as f64;
-    let mut star = vec![0.0; 9 * m];
-    let mut total = Sum::default();
     let count = n - w + 1;
-    for i in 0..count {
-        let xs = &x[i..i + w];
-        let mean1 = xs[..half1].iter().sum::<f64>() / half1 as f64;
-        let mean2 = xs[half2..].iter().sum::<f64>() / (w - half2) as f64;
-        let slope = (mean2 - mean1) / centroid_gap;
-        for (k, &v) in xs.iter().enumerate() {
-            let d = v - slope * k as f64;
-            star[w + k] = d;
-            star[w - 1 - k] = d;
-            star[3 * w - 1 - k] = d;
-        }
-        let window = |s: usize| star[s..s + m].iter().sum::<f64>();
-        let (mut s1, mut s2, mut s3) = (window(0), window(m), window(2 * m));
-        let mut squares = Sum::default();
-        for j in 0..6 * m {
-            if j > 0 {
-                s1 += star[j + m - 1] - star[j - 1];
-                s2 += star[j + 2 * m - 1] - star[j + m - 1];
-                s3 += star[j + 3 * m - 1] - star[j + 2 * m - 1];
+    let sum = par_chunks(count, (CHUNK / (16 * m)).max(1), |r| {
+        let mut star = vec![0.0; 9 * m];
+        let mut total = Sum::default();
+        for i in r {
+            let xs = &x[i..i + w];
+            let mean1 = xs[..half1].iter().sum::<f64>() / half1 as f64;
+            let mean2 = xs[half2..].iter().sum::<f64>() / (w - half2) as f64;
+            let slope = (mean2 - mean1) / centroid_gap;
+            for (k, &v) in xs.iter().enumerate() {
+                let d = v - slope * k as f64;
+                star[w + k] = d;
+                star[w - 1 - k] = d;
+                star[3 * w - 1 - k] = d;
             }
-            let v = (s1 - 2.0 * s2 + s3) / mf;
-            squares.add(v * v);
+            let window = |s: usize| star[s..s + m].iter().sum::<f64>();
+            let (mut s1, mut s2, mut s3) = (window(0), window(m), window(2 * m));
+            let mut squares = Sum::default();
+            for j in 0..6 * m {
+                if j > 0 {
+                    s1 += star[j + m - 1] - star[j - 1];
+                    s2 += star[j + 2 * m - 1] - star[j + m - 1];
+                    s3 += star[j + 3 * m - 1] - star[j + 2 * m - 1];
+                }
+                let v = (s1 - 2.0 * s2 + s3) / mf;
+                squares.add(v * v);
+            }
+            total.add(squares.value() / (6.0 * mf));
         }
-        total.add(squares.value() / (6.0 * mf));
-    }
-    (total.value(), count)
+        total.value()
+    });
+    (sum, count)
 }
 
 /// One segment's sum and term count for `dev` at factor `m`; variance = sum /
@@ -435,45 +554,14 @@ fn finish(dev: Deviation, m: usize, tau0: f64, sum: f64, terms: usize) -> Option
     })
 }
 
-/// `dev` of `series` at each of `factors` that has a term, in the given order; the factors
-/// are spread over the machine's cores (each factor's result is the same on any number).
+/// `dev` of `series` at each of `factors` that has a term, in the given order. Each τ's
+/// work is spread over the machine's cores in a fixed partition, so this, the one-τ entry
+/// points and any number of cores give the same bits at the same speed.
 pub fn deviation(series: &Series, dev: Deviation, factors: &[usize]) -> Vec<DevPoint> {
-    let work: usize = series.points() * factors.len();
-    let threads = if work < 4_000_000 {
-        1
-    } else {
-        std::thread::available_parallelism()
-            .map_or(1, usize::from)
-            .min(factors.len())
-    };
-    let mut out: Vec<Option<DevPoint>> = vec![None; factors.len()];
-    if threads <= 1 {
-        for (slot, &m) in out.iter_mut().zip(factors) {
-            *slot = deviation_at(series, dev, m);
-        }
-    } else {
-        // Last (largest) factors first: with MTOTDEV they cost the most.
-        let next = std::sync::atomic::AtomicUsize::new(0);
-        let results = std::sync::Mutex::new(&mut out);
-        std::thread::scope(|s| {
-            for _ in 0..threads {
-                s.spawn(|| {
-                    loop {
-                        let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let Some(i) = factors.len().checked_sub(k + 1) else {
-                            break;
-                        };
-                        let m = factors[i];
-                        let p = deviation_at(series, dev, m);
-                        if let Ok(mut r) = results.lock() {
-                            r[i] = p;
-                        }
-                    }
-                });
-            }
-        });
-    }
-    out.into_iter().flatten().collect()
+    factors
+        .iter()
+        .filter_map(|&m| deviation_at(series, dev, m))
+        .collect()
 }
 
 #[cfg(test)]
@@ -518,16 +606,28 @@ mod tests {
 
     #[test]
     fn threads_do_not_change_a_bit() {
-        let x: Vec<f64> = (0..300_000u64)
+        let x: Vec<f64> = (0..3_000_000u64)
             .map(|k| ((k * 2_654_435_761) % 1_000_003) as f64 * 1e-6)
             .collect();
-        let s = Series::from_angle(0.1, x);
-        let factors: Vec<usize> = (0..15).map(|k| 1 << k).collect();
-        let many = deviation(&s, Deviation::Oadev, &factors);
-        for p in &many {
-            let one = deviation_at(&s, Deviation::Oadev, p.m).unwrap();
-            assert_eq!(one.value.to_bits(), p.value.to_bits(), "m {}", p.m);
+        let m = 5;
+        let len = x.len() - 2 * m;
+        let sum = |threads| {
+            par_chunks_on(threads, len, CHUNK, |r| {
+                let (s, e) = (r.start, r.end);
+                sum_sq_second(&x[2 * m + s..2 * m + e], &x[m + s..m + e], &x[s..e])
+            })
+        };
+        let one: f64 = sum(1);
+        for threads in [2, 3, 8] {
+            assert_eq!(sum(threads).to_bits(), one.to_bits(), "{threads} threads");
         }
-        assert_eq!(many.len(), factors.len());
+        // And the kernel is the textbook sum (compensated, else its own rounding, ~1e-11
+        // here, would dominate) to rounding.
+        let mut plain = Sum::default();
+        for k in 0..len {
+            plain.add((x[k + 2 * m] - 2.0 * x[k + m] + x[k]).powi(2));
+        }
+        let plain = plain.value();
+        assert!((one / plain - 1.0).abs() < 1e-14, "{one} {plain}");
     }
 }
