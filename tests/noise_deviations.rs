@@ -9,8 +9,9 @@ use padstream::formats::validation::InputOptions;
 use padstream::noise::allan::Series;
 use padstream::noise::deviations::{Deviation, deviation, deviation_at};
 use padstream::noise::edf::{ONE_SIGMA, confidence_interval};
-use padstream::noise::input::{DataKind, ReadSpec, read_input};
+use padstream::noise::input::{DataKind, ReadSpec};
 use padstream::noise::noise_id::identify;
+use padstream::noise::read::read_input;
 use padstream::noise::table::segment_edf;
 use serde_json::Value;
 

@@ -9,7 +9,8 @@ use std::path::Path;
 
 use common::{ok, padstream};
 use padstream::formats::validation::InputOptions;
-use padstream::noise::input::{DataKind, ReadSpec, read_input};
+use padstream::noise::input::{DataKind, ReadSpec};
+use padstream::noise::read::read_input;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use serde_json::Value;

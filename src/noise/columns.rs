@@ -4,21 +4,13 @@
 //! Columns are picked by name or 1-based index. Values are converted to SI by the
 //! [`Units`] of gyro data. Every rejection names the file, line and column.
 
-use super::input::{DataKind, GyroSeries, ReadSpec, Units, build, runs};
+use super::input::{DataKind, GyroSeries, ReadSpec, Units, build, check_channels, runs, unusable};
 use crate::formats::record_errors::ReadError;
 
 fn err(file: &str, line: usize, column: Option<&str>, reason: String) -> ReadError {
     ReadError::Format {
         file: file.to_string(),
         line,
-        column: column.map(str::to_string),
-        reason,
-    }
-}
-
-fn unusable(file: &str, column: Option<&str>, reason: String) -> ReadError {
-    ReadError::Unusable {
-        file: file.to_string(),
         column: column.map(str::to_string),
         reason,
     }
@@ -41,34 +33,6 @@ fn kind_of_name(name: &str) -> Option<DataKind> {
     } else {
         None
     }
-}
-
-/// Rejects data a deviation cannot describe: fewer than three samples, or every sample of a
-/// channel equal (a dead or saturated sensor gives zero noise, which is not a noise figure).
-pub fn check_channels(data: &GyroSeries, file: &str, samples: usize) -> Result<(), ReadError> {
-    if data.axes.iter().all(|a| a.longest() < 3) {
-        return Err(unusable(
-            file,
-            None,
-            format!("{samples} usable sample(s): a deviation needs at least 3 contiguous samples"),
-        ));
-    }
-    for (name, rates) in data.names.iter().zip(&data.rates) {
-        let mut values = rates.iter().flatten();
-        if let Some(&first) = values.next()
-            && values.all(|&v| v == first)
-        {
-            return Err(unusable(
-                file,
-                Some(name),
-                format!(
-                    "every sample's rate (frequency) is {first}: constant data have no noise \
-                     to analyse (a dead or saturated sensor?)"
-                ),
-            ));
-        }
-    }
-    Ok(())
 }
 
 /// Reads a plain column file (the bytes of `file`) by `spec`.

@@ -30,7 +30,7 @@
 
 use serde::Serialize;
 
-use super::allan::Series;
+use super::series::Series;
 
 /// The deviations `padstream noise` computes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
@@ -475,7 +475,8 @@ fn modified_total(x: &[f64], m: usize) -> (f64, usize) {
             }
             let window = |s: usize| star[s..s + m].iter().sum::<f64>();
             let (mut s1, mut s2, mut s3) = (window(0), window(m), window(2 * m));
-            let mut squares = Sum::default();
+            // 6m terms of one subsequence: a plain sum is exact to ~6m ε.
+            let mut squares = 0.0;
             for j in 0..6 * m {
                 if j > 0 {
                     s1 += star[j + m - 1] - star[j - 1];
@@ -483,9 +484,9 @@ fn modified_total(x: &[f64], m: usize) -> (f64, usize) {
                     s3 += star[j + 3 * m - 1] - star[j + 2 * m - 1];
                 }
                 let v = (s1 - 2.0 * s2 + s3) / mf;
-                squares.add(v * v);
+                squares += v * v;
             }
-            total.add(squares.value() / (6.0 * mf));
+            total.add(squares / (6.0 * mf));
         }
         total.value()
     });

@@ -7,16 +7,12 @@
 //! stamps count as uniform samples; a hole of more than [`HOLE`] τ0 (or an invalid sample)
 //! starts a new segment, so no difference spans it.
 
-use std::path::Path;
-
 use padstream_messages::GyroStatus;
 
 use serde::Serialize;
 
-use super::allan::{Series, integrate};
+use super::series::{Series, integrate};
 use crate::formats::record_errors::ReadError;
-use crate::formats::sensor_input::parse_gyro_input;
-use crate::formats::validation::InputOptions;
 use crate::telemetry::GyroSample;
 
 /// What the data values are (the gyro analogy: angle ↔ phase, rate ↔ fractional frequency).
@@ -261,40 +257,6 @@ pub struct ReadSpec {
     pub units: Option<String>,
 }
 
-/// Reads data for the noise analysis from `path`: a padstream gyro file (validated record by
-/// record under `options`, increments in rad), or a plain column file read by `spec`.
-pub fn read_input(
-    path: &Path,
-    spec: &ReadSpec,
-    options: &InputOptions,
-) -> Result<GyroSeries, ReadError> {
-    let file = path.display().to_string();
-    let limit = options.max_record_bytes;
-    let bytes = crate::formats::bounded_read::read_bounded(path, limit)?;
-    if bytes.starts_with(b"# padstream-gyro/") || bytes.starts_with(b"# padstream-telemetry-gyro/")
-    {
-        let input = parse_gyro_input(&bytes, &file, options)?;
-        let data = from_samples(&input.records, &file);
-        super::columns::check_channels(&data, &file, input.records.len())?;
-        return Ok(data);
-    }
-    super::columns::read_columns(&bytes, &file, spec, limit)
-}
-
-/// Reads gyro data from `path` (any layout); `kind` overrides the column interpretation of
-/// a plain CSV (the `--gyro` form of `padstream noise`).
-pub fn read_gyro(
-    path: &Path,
-    kind: Option<DataKind>,
-    options: &InputOptions,
-) -> Result<GyroSeries, ReadError> {
-    let spec = ReadSpec {
-        kind,
-        ..ReadSpec::default()
-    };
-    read_input(path, &spec, options)
-}
-
 /// The angle series of `padstream-gyro/1` samples: increments summed per contiguous run of
 /// valid samples.
 pub fn from_samples(samples: &[GyroSample], file: &str) -> GyroSeries {
@@ -327,4 +289,41 @@ pub fn from_samples(samples: &[GyroSample], file: &str) -> GyroSeries {
     );
     let names = ["x", "y", "z"].map(String::from).to_vec();
     build(tau0, names, segments, DataKind::Angle, what)
+}
+
+/// A whole-file rejection (no one line at fault).
+pub(crate) fn unusable(file: &str, column: Option<&str>, reason: String) -> ReadError {
+    ReadError::Unusable {
+        file: file.to_string(),
+        column: column.map(str::to_string),
+        reason,
+    }
+}
+
+/// Rejects data a deviation cannot describe: fewer than three samples, or every sample of a
+/// channel equal (a dead or saturated sensor gives zero noise, which is not a noise figure).
+pub fn check_channels(data: &GyroSeries, file: &str, samples: usize) -> Result<(), ReadError> {
+    if data.axes.iter().all(|a| a.longest() < 3) {
+        return Err(unusable(
+            file,
+            None,
+            format!("{samples} usable sample(s): a deviation needs at least 3 contiguous samples"),
+        ));
+    }
+    for (name, rates) in data.names.iter().zip(&data.rates) {
+        let mut values = rates.iter().flatten();
+        if let Some(&first) = values.next()
+            && values.all(|&v| v == first)
+        {
+            return Err(unusable(
+                file,
+                Some(name),
+                format!(
+                    "every sample's rate (frequency) is {first}: constant data have no noise \
+                     to analyse (a dead or saturated sensor?)"
+                ),
+            ));
+        }
+    }
+    Ok(())
 }

@@ -10,5 +10,7 @@ pub mod fit;
 pub mod input;
 pub mod noise_id;
 pub mod psd;
+pub mod read;
 pub mod report;
+pub mod series;
 pub mod table;

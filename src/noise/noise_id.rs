@@ -41,19 +41,19 @@ pub fn noise_name(alpha: i32) -> &'static str {
     }
 }
 
-/// Residual of the least-squares polynomial of degree `deg` (≤ 2) in the index, fitted on a
+/// Residual of the least-squares polynomial of degree `deg` (≤ 2, more is clamped) in the index, fitted on a
 /// centred, scaled abscissa so the normal equations stay well conditioned.
 fn detrend(x: &[f64], deg: usize) -> Vec<f64> {
     let n = x.len();
     let c = (n as f64 - 1.0) / 2.0;
     let s = c.max(1.0);
     let t = |i: usize| (i as f64 - c) / s;
-    let k = deg + 1;
+    let k = deg.min(2) + 1;
     let mut a = nalgebra::DMatrix::<f64>::zeros(k, k);
     let mut b = nalgebra::DVector::<f64>::zeros(k);
     for (i, &v) in x.iter().enumerate() {
         let ti = t(i);
-        let pows: Vec<f64> = (0..k).map(|p| ti.powi(p as i32)).collect();
+        let pows = [1.0, ti, ti * ti];
         for r in 0..k {
             b[r] += pows[r] * v;
             for q in 0..k {
@@ -69,7 +69,8 @@ fn detrend(x: &[f64], deg: usize) -> Vec<f64> {
         .enumerate()
         .map(|(i, &v)| {
             let ti = t(i);
-            v - (0..k).map(|p| coef[p] * ti.powi(p as i32)).sum::<f64>()
+            let pows = [1.0, ti, ti * ti];
+            v - (0..k).map(|p| coef[p] * pows[p]).sum::<f64>()
         })
         .collect()
 }

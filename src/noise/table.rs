@@ -10,10 +10,11 @@
 
 use serde::Serialize;
 
-use super::allan::{NoiseType, Series, edf as simple_edf};
+use super::allan::{NoiseType, edf as simple_edf};
 use super::deviations::{DevPoint, Deviation, deviation};
 use super::edf::{Estimator, ONE_SIGMA, confidence_interval, greenhall, mtotdev, totdev};
 use super::noise_id::{NoiseId, identify};
+use super::series::Series;
 
 /// Where a row's noise type came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use padstream::noise::allan::TauGrid;
 use padstream::noise::deviations::Deviation;
-use padstream::noise::input::{DataKind, ReadSpec, read_input};
+use padstream::noise::input::{DataKind, ReadSpec};
+use padstream::noise::read::read_input;
 use padstream::noise::report::{
     AxisAnalysis, analyse, deviation_tables, filter_config_toml, filter_noise,
 };
@@ -216,6 +217,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut skipped = Vec::new();
     for t in &tables {
         let name = t.deviation.name();
+        if let Some(first) = t.skipped_tau.first() {
+            tracing::warn!(
+                "{name} of {}: τ ≥ {first} s left out ({} τ): O(N m) would take more than \
+                 {:e} steps each; choose them with --taus to compute them anyway",
+                t.axis,
+                t.skipped_tau.len(),
+                padstream::noise::report::MTOTDEV_BUDGET
+            );
+        }
         let mut csv = format!("tau,{name},ci_low,ci_high,edf,n\n");
         for r in &t.rows {
             let _ = writeln!(
