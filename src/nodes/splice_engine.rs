@@ -340,7 +340,10 @@ impl<const P: usize> SpliceEngine<P> {
             return;
         };
         let cut = cut_abs - self.base;
-        if cut == 0 {
+        // Draining the front moves everything kept: only when a quarter of the buffer is
+        // dead, so each event is moved a few times in all instead of once per checkpoint
+        // (that was 12 GB of memmove a simulated day). Kept data are a superset, never less.
+        if cut == 0 || cut < self.events.len() / 4 {
             return;
         }
         self.events.drain(..cut);
