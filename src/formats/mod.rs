@@ -5,6 +5,7 @@
 //! then one record per line. The same files are what real telemetry will be read from.
 
 pub mod aem;
+pub mod attitude_bin;
 pub mod bounded_read;
 pub mod csv;
 pub mod gyro_axes_file;

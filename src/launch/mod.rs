@@ -397,6 +397,11 @@ pub struct ProductConfig {
     /// the file names none).
     #[serde(default)]
     pub primary: Option<String>,
+    /// Also write the definitive product as `product.bin` (`padstream-attitude-bin/1`,
+    /// little-endian records; [`crate::formats::attitude_bin`]): less than half the CSV's
+    /// size, read without parsing text. Default false.
+    #[serde(default)]
+    pub binary: bool,
 }
 
 fn default_lag() -> f64 {
@@ -419,6 +424,7 @@ impl Default for ProductConfig {
             lag: default_lag(),
             step: default_lag(),
             primary: None,
+            binary: false,
         }
     }
 }

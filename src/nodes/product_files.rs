@@ -8,11 +8,13 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use crate::formats::aem::{AemHeader, AemWriter, creation_date};
+use crate::formats::attitude_bin::AttitudeBinWriter;
 use crate::formats::csv::{CsvWriter, FileMeta};
 use crate::formats::telemetry_dir::WriteError;
 use crate::launch::Launch;
 use crate::nodes::run_outputs::{
-    AEM_FILE, PRODUCT_FILE, QUICKLOOK_AEM_FILE, QUICKLOOK_FILE, filter_quicklook_files, partial,
+    AEM_FILE, PRODUCT_BIN_FILE, PRODUCT_FILE, QUICKLOOK_AEM_FILE, QUICKLOOK_FILE,
+    filter_quicklook_files, partial,
 };
 use crate::offline::ProductRow;
 use crate::time::calendar::{TimeSystem, parse_iso};
@@ -24,6 +26,8 @@ pub struct ProductFiles {
     aem: AemWriter<BufWriter<File>>,
     csv_path: PathBuf,
     aem_path: PathBuf,
+    /// `product.bin`, for a definitive product whose launch file asks for it.
+    bin: Option<(AttitudeBinWriter<BufWriter<File>>, PathBuf)>,
     last_ns: Option<i64>,
 }
 
@@ -87,7 +91,13 @@ impl ProductFiles {
         } else {
             product_meta(launch, epoch)
         };
-        Self::create_named(out, launch, epoch, meta, names)
+        let mut files = Self::create_named(out, launch, epoch, meta.clone(), names)?;
+        if !quicklook && launch.product.binary {
+            let path = partial(out, PRODUCT_BIN_FILE);
+            let w = AttitudeBinWriter::new(create(&path)?, &meta).map_err(io_at(&path))?;
+            files.bin = Some((w, path));
+        }
+        Ok(files)
     }
 
     fn create_named(
@@ -120,6 +130,7 @@ impl ProductFiles {
             aem,
             csv_path,
             aem_path,
+            bin: None,
             last_ns: None,
         })
     }
@@ -131,6 +142,9 @@ impl ProductFiles {
             self.last_ns = Some(r.estimate.time.ns());
             self.csv.write(r).map_err(io_at(&self.csv_path))?;
             self.aem.push(r).map_err(io_at(&self.aem_path))?;
+            if let Some((w, path)) = &mut self.bin {
+                w.write(r).map_err(io_at(path))?;
+            }
         }
         Ok(())
     }
@@ -139,6 +153,9 @@ impl ProductFiles {
     /// files sees it (the last line may still be cut).
     pub fn flush(&mut self) -> Result<(), WriteError> {
         self.csv.flush().map_err(io_at(&self.csv_path))?;
+        if let Some((w, path)) = &mut self.bin {
+            w.flush().map_err(io_at(path))?;
+        }
         self.aem.flush().map_err(io_at(&self.aem_path))
     }
 
@@ -147,6 +164,9 @@ impl ProductFiles {
         let rows = self.csv.rows() as usize;
         self.csv.finish().map_err(io_at(&self.csv_path))?;
         self.aem.finish().map_err(io_at(&self.aem_path))?;
+        if let Some((w, path)) = self.bin {
+            w.finish().map_err(io_at(&path))?;
+        }
         Ok(rows)
     }
 }

@@ -19,6 +19,8 @@ use std::path::{Path, PathBuf};
 pub const PRODUCT_FILE: &str = "product.csv";
 /// The AEM product of a run, in its output directory.
 pub const AEM_FILE: &str = "product.aem";
+/// The definitive product as little-endian records, when the launch file asks for it.
+pub const PRODUCT_BIN_FILE: &str = "product.bin";
 /// The quicklook CSV of a run (the filter's rows as they came), in its output directory.
 pub const QUICKLOOK_FILE: &str = "quicklook.csv";
 /// The quicklook AEM of a run.
@@ -45,10 +47,11 @@ pub const PARTIAL_SUFFIX: &str = ".partial";
 
 /// The files a completed run renames into place, in the order it renames them (the CSV, which
 /// the summary counts, last before the summary).
-pub const COMMITTED_FILES: [&str; 5] = [
+pub const COMMITTED_FILES: [&str; 6] = [
     QUICKLOOK_AEM_FILE,
     QUICKLOOK_FILE,
     AEM_FILE,
+    PRODUCT_BIN_FILE,
     GAPS_FILE,
     PRODUCT_FILE,
 ];
