@@ -54,6 +54,20 @@ pub fn source_code(source: Source) -> u8 {
     }
 }
 
+/// Every source a row can have, in code order.
+pub fn every_source() -> Vec<Source> {
+    [
+        Source::Ekf,
+        Source::Starless,
+        Source::Smoothed,
+        Source::Degraded,
+    ]
+    .into_iter()
+    .chain(Method::ALL.map(Source::Splice))
+    .chain(Loss::ALL.map(Source::Lost))
+    .collect()
+}
+
 /// The source a code stands for, `None` for a code no writer uses.
 pub fn source_of(code: u8) -> Option<Source> {
     Some(match code {
@@ -90,17 +104,10 @@ impl<W: Write> AttitudeBinWriter<W> {
              sigma_xyz_rad, bias_xyz_rad_s, k_xyz, m_xy m_xz m_yx m_yz m_zx m_zy (f64), \
              flags u32, source u8, 3 zero bytes"
         )?;
-        let codes: Vec<String> = [
-            Source::Ekf,
-            Source::Starless,
-            Source::Smoothed,
-            Source::Degraded,
-        ]
-        .into_iter()
-        .chain(Method::ALL.map(Source::Splice))
-        .chain(Loss::ALL.map(Source::Lost))
-        .map(|s| format!("{}={s}", source_code(s)))
-        .collect();
+        let codes: Vec<String> = every_source()
+            .into_iter()
+            .map(|s| format!("{}={s}", source_code(s)))
+            .collect();
         writeln!(out, "# source_codes = {}", codes.join(" "))?;
         out.write_all(HEADER_END.as_bytes())?;
         Ok(AttitudeBinWriter { out, rows: 0 })
@@ -265,16 +272,7 @@ mod tests {
 
     #[test]
     fn every_source_has_a_code_that_reads_back() {
-        let all: Vec<Source> = [
-            Source::Ekf,
-            Source::Starless,
-            Source::Smoothed,
-            Source::Degraded,
-        ]
-        .into_iter()
-        .chain(Method::ALL.map(Source::Splice))
-        .chain(Loss::ALL.map(Source::Lost))
-        .collect();
+        let all = every_source();
         let mut codes: Vec<u8> = all.iter().map(|&s| source_code(s)).collect();
         for (&s, &c) in all.iter().zip(&codes) {
             assert_eq!(source_of(c), Some(s));
