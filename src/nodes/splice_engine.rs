@@ -10,10 +10,11 @@
 //! retention minus [`RETENTION_SLACK_S`] fails ("longer than the batch buffer") and its rows
 //! are degraded; so does, as a safety net, one whose start is no longer buffered. Memory: the
 //! buffers hold `retention × (events + estimates per second)` plus up to one checkpoint
-//! interval ([`CHECKPOINT_EVENTS`], ≈ 195 s) before the cut; at 10 Hz with 1 Hz stars about 21
+//! interval ([`CHECKPOINT_EVENTS`], ≈ 195 s) before the cut, and up to a quarter more between
+//! trims (the front is drained only when that much is stale); at 10 Hz with 1 Hz stars about 21
 //! events (80 bytes) and 10 estimates (264 bytes) per second (measured on the default run:
 //! 121 000 events and 58 000 estimates for 5800 s), 4320 bytes: 76 MB for the default 3
-//! orbits. A pending gap's window holds them longer; afterwards their capacity is given back
+//! orbits, 95 MB just before a trim. A pending gap's window holds them longer; afterwards their capacity is given back
 //! ([`crate::nodes::buffers`]). A splice's working set (the smoother's states over its window,
 //! ≈ 10 kB per second of window) comes on top while it is served.
 

@@ -133,13 +133,9 @@ fn deviations(args: &Args) -> anyhow::Result<Vec<Deviation>> {
 }
 
 fn write(path: &Path, text: &str) -> anyhow::Result<()> {
-    // A crash mid-write leaves the old table or a `.partial`, never a short one.
-    let partial = path.with_extension(format!(
-        "{}.partial",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    std::fs::write(&partial, text).with_context(|| format!("writing {}", partial.display()))?;
-    std::fs::rename(&partial, path).with_context(|| format!("renaming to {}", path.display()))
+    // The run outputs' own writer: the old table or the whole new one, never a short one.
+    padstream::nodes::run_outputs::write_atomically(path, text)
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
