@@ -3,9 +3,14 @@
 //! the corrected body rate of its gyro sample, as the attitude message carries it.
 //!
 //! The ekf node and `run --offline` feed it the same events in the same order, so the two
-//! make the same rows bit for bit.
+//! make the same rows bit for bit. Both run it on a thread of its own ([`SmootherThread`]):
+//! each block it releases re-smooths `lag + step` s of data at once (≈ 0.15 s of CPU for the
+//! 15-state filter at the defaults), which on the filter's thread would stall the quicklook
+//! stream every `step` s.
 
 use std::collections::VecDeque;
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::thread::JoinHandle;
 
 use nalgebra::Vector3;
 
@@ -104,6 +109,200 @@ impl DefinitiveSmoother {
                 .filter(|(t, _)| *t == e.time.ns())
                 .map_or(Vector3::zeros(), |(_, r)| *r);
             out.push((e, e.calibration.corrected_rate(&measured)));
+        }
+    }
+}
+
+/// Batches of the filter's output the smoother's thread may have queued before
+/// [`SmootherThread::push`] waits for it. Its bursts (one block's re-smoothing) take ≈ 0.15 s
+/// of CPU; at the filter node's 256 gyro samples a batch this holds ≈ 25 000 s of 10 Hz data
+/// at full speed (≤ 130 kB a batch, ≈ 33 MB when full) and in a paced run never fills.
+pub const SMOOTHER_QUEUE: usize = 256;
+
+enum Batch {
+    Data(Vec<RatedEstimate>, Vec<Event>),
+    End,
+}
+
+/// A [`DefinitiveSmoother`] on its own thread: batches go in with [`SmootherThread::push`] in
+/// stream order, the rows they make final come out in the same order, computed exactly as on
+/// the caller's thread. A panic of the smoother resumes on the caller's thread when it next
+/// asks for rows, as if the smoother had run there.
+#[derive(Debug)]
+pub struct SmootherThread {
+    batches: Option<SyncSender<Batch>>,
+    rows: Receiver<Result<Vec<RatedEstimate>, EstimateError>>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl SmootherThread {
+    /// Starts `smoother` on a thread named `definitive-smoother`.
+    pub fn spawn(mut smoother: DefinitiveSmoother) -> std::io::Result<SmootherThread> {
+        let (batches, inbox) = sync_channel::<Batch>(SMOOTHER_QUEUE);
+        let (outbox, rows) = std::sync::mpsc::channel();
+        let thread = std::thread::Builder::new()
+            .name("definitive-smoother".into())
+            .spawn(move || {
+                for batch in inbox {
+                    let mut out = Vec::new();
+                    let (result, last) = match batch {
+                        Batch::Data(estimates, events) => {
+                            (smoother.push(&estimates, &events, &mut out), false)
+                        }
+                        Batch::End => (smoother.finish(&mut out), true),
+                    };
+                    let failed = result.is_err();
+                    if !out.is_empty() || failed {
+                        // The caller gone means nobody wants the rows any more.
+                        if outbox.send(result.map(|()| out)).is_err() {
+                            return;
+                        }
+                    }
+                    if failed || last {
+                        return;
+                    }
+                }
+            })?;
+        Ok(SmootherThread {
+            batches: Some(batches),
+            rows,
+            thread: Some(thread),
+        })
+    }
+
+    /// The filter's next output (as [`DefinitiveSmoother::push`] takes it). Waits only when
+    /// [`SMOOTHER_QUEUE`] batches are queued. Returns the first error the smoother met.
+    pub fn push(
+        &mut self,
+        estimates: Vec<RatedEstimate>,
+        events: Vec<Event>,
+    ) -> Result<(), EstimateError> {
+        if estimates.is_empty() && events.is_empty() {
+            return Ok(());
+        }
+        let Some(batches) = &self.batches else {
+            return Ok(());
+        };
+        if batches.send(Batch::Data(estimates, events)).is_err() {
+            // The thread stopped: at an error (take it) or in a panic (resume it).
+            let mut sink = Vec::new();
+            self.take_rows(&mut sink)?;
+            self.resume_panic();
+        }
+        Ok(())
+    }
+
+    /// Appends the rows made final so far to `out`, without waiting.
+    pub fn take_rows(&mut self, out: &mut Vec<RatedEstimate>) -> Result<(), EstimateError> {
+        loop {
+            match self.rows.try_recv() {
+                Ok(rows) => out.extend(rows?),
+                Err(TryRecvError::Empty) => return Ok(()),
+                Err(TryRecvError::Disconnected) => {
+                    self.resume_panic();
+                    return Ok(());
+                }
+            }
+        }
+    }
+
+    /// Both streams have ended: waits for every row still held, smoothed with all the data,
+    /// and appends them to `out`.
+    pub fn finish(mut self, out: &mut Vec<RatedEstimate>) -> Result<(), EstimateError> {
+        if let Some(batches) = self.batches.take() {
+            // A send can fail only if the thread stopped; the receive below says why.
+            let _ = batches.send(Batch::End);
+        }
+        for rows in self.rows.iter() {
+            out.extend(rows?);
+        }
+        self.resume_panic();
+        Ok(())
+    }
+
+    /// Joins the thread, which has stopped or is stopping, and resumes its panic here if it
+    /// panicked.
+    fn resume_panic(&mut self) {
+        if let Some(thread) = self.thread.take()
+            && let Err(panic) = thread.join()
+        {
+            std::panic::resume_unwind(panic);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The filter's output over 400 s of nominal pointing: estimates with measured rates, and
+    /// the merged events, as the filter node hands them on.
+    fn filter_output() -> (Vec<RatedEstimate>, Vec<Event>) {
+        use crate::nodes::message_conversions::{gyro_to_wire, star_to_wire};
+        let mut s = crate::scenario::Scenario::from_file(std::path::Path::new(
+            "launch/scenarios/nominal.toml",
+        ))
+        .expect("scenario");
+        s.duration = 400.0;
+        let d = crate::sim::Simulation::new(s.sim_config().expect("config")).collect_all();
+        let mut node = crate::nodes::filter_node::FilterNode::<C15>::new(FilterTuning::default());
+        for m in &d.stars {
+            node.on_star(&star_to_wire(m));
+        }
+        node.on_star_end();
+        for m in &d.gyro {
+            node.on_gyro(&gyro_to_wire(m));
+        }
+        let (mut estimates, mut events) = (Vec::new(), Vec::new());
+        node.poll_measured(&mut estimates, &mut events)
+            .expect("filter");
+        (estimates, events)
+    }
+
+    /// The thread makes the rows the caller's thread makes, bit for bit and in order, whatever
+    /// the batches (blocks released inside one included: lag 60 s, step 25 s). A batch carries
+    /// the estimates of the gyro epochs its events reach, as the filter node's polls do.
+    #[test]
+    fn the_thread_makes_the_callers_rows_whatever_the_batching() {
+        let (estimates, events) = filter_output();
+        let new = || DefinitiveSmoother::new(15, FilterTuning::default(), 60.0, 25.0);
+        let mut here = Vec::new();
+        let mut inline = new();
+        inline.push(&estimates, &events, &mut here).expect("push");
+        inline.finish(&mut here).expect("finish");
+        assert_eq!(here.len(), estimates.len(), "a row per estimate");
+        for batch in [1, 211, 20_000] {
+            let mut thread = SmootherThread::spawn(new()).expect("spawn");
+            let mut there = Vec::new();
+            let mut i = 0;
+            for chunk in events.chunks(batch) {
+                let reached = chunk.iter().rev().find_map(|e| match e {
+                    Event::Record { time, .. } => Some(*time),
+                    _ => None,
+                });
+                let n = reached.map_or(0, |t| {
+                    estimates[i..]
+                        .iter()
+                        .take_while(|(e, _)| e.time <= t)
+                        .count()
+                });
+                thread
+                    .push(estimates[i..i + n].to_vec(), chunk.to_vec())
+                    .expect("push");
+                i += n;
+                thread.take_rows(&mut there).expect("rows");
+            }
+            thread
+                .push(estimates[i..].to_vec(), Vec::new())
+                .expect("push");
+            thread.finish(&mut there).expect("finish");
+            assert_eq!(there.len(), here.len(), "batches of {batch} events");
+            let same = there.iter().zip(&here).filter(|(a, b)| a == b).count();
+            assert_eq!(
+                same,
+                here.len(),
+                "batches of {batch} events: rows that differ"
+            );
         }
     }
 }

@@ -18,7 +18,7 @@ use crate::formats::sensor_input::gyro_epoch;
 use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry_files};
 use crate::formats::validation::{FilesOwned, InputOptions, InputReport};
 use crate::launch::{Launch, NodeKind, ProductConfig, Source};
-use crate::nodes::definitive::DefinitiveSmoother;
+use crate::nodes::definitive::{DefinitiveSmoother, SmootherThread};
 use crate::nodes::filter_intake::FilterIntake;
 use crate::nodes::filter_node::{Counters, FilterNode};
 use crate::nodes::gap_detector::GapDetector;
@@ -64,6 +64,9 @@ pub enum RunError {
     /// and only one filter runs offline.
     #[error("{0}")]
     NotOffline(String),
+    /// The definitive smoother's thread could not be started.
+    #[error("starting the definitive smoother's thread: {0}")]
+    Thread(std::io::Error),
     /// The summary could not be written.
     #[error("{path}: {source}")]
     Summary {
@@ -270,33 +273,68 @@ pub struct Filtered {
     pub counters: Counters,
 }
 
+/// Gyro samples the offline filter takes between two polls: the batches its smoother's thread
+/// works on while the filter goes on.
+const OFFLINE_BATCH: usize = 4096;
+
 fn filter<const C: usize>(
     gyro: &[wire::GyroSample],
     stars: &[wire::StarFrame],
     tuning: FilterTuning,
     product: &ProductConfig,
-) -> Result<Filtered, EstimateError> {
+) -> Result<Filtered, RunError> {
+    let (estimates, counters, smoother) = filter_smoothing::<C>(gyro, stars, tuning, product)?;
+    finish_filtered(estimates, counters, smoother)
+}
+
+/// The filter over the whole of both streams, its definitive smoother still at work on its
+/// own thread (the streamed filter node runs it the same way), so that the caller can go on
+/// meanwhile; [`finish_filtered`] collects its rows.
+fn filter_smoothing<const C: usize>(
+    gyro: &[wire::GyroSample],
+    stars: &[wire::StarFrame],
+    tuning: FilterTuning,
+    product: &ProductConfig,
+) -> Result<(Vec<Estimate>, Counters, SmootherThread), RunError> {
     let mut node = FilterNode::<C>::new(tuning);
     for m in stars {
         node.on_star(m);
     }
     node.on_star_end();
-    for m in gyro {
-        node.on_gyro(m);
-    }
-    let mut measured = Vec::with_capacity(gyro.len());
-    let mut events = Vec::new();
-    node.poll_measured(&mut measured, &mut events)?;
-    node.report_unused_stars();
     let states = if C == C6 { 6 } else { 15 };
-    let mut smoother = DefinitiveSmoother::new(states, tuning, product.lag, product.step);
-    let mut smoothed = Vec::with_capacity(measured.len());
-    smoother.push(&measured, &events, &mut smoothed)?;
+    let mut smoother = SmootherThread::spawn(DefinitiveSmoother::new(
+        states,
+        tuning,
+        product.lag,
+        product.step,
+    ))
+    .map_err(RunError::Thread)?;
+    let mut estimates = Vec::with_capacity(gyro.len());
+    for batch in gyro.chunks(OFFLINE_BATCH) {
+        for m in batch {
+            node.on_gyro(m);
+        }
+        let mut measured = Vec::with_capacity(batch.len());
+        let mut events = Vec::new();
+        node.poll_measured(&mut measured, &mut events)?;
+        estimates.extend(measured.iter().map(|(e, _)| *e));
+        smoother.push(measured, events)?;
+    }
+    node.report_unused_stars();
+    Ok((estimates, node.counters, smoother))
+}
+
+fn finish_filtered(
+    estimates: Vec<Estimate>,
+    counters: Counters,
+    smoother: SmootherThread,
+) -> Result<Filtered, RunError> {
+    let mut smoothed = Vec::with_capacity(estimates.len());
     smoother.finish(&mut smoothed)?;
     Ok(Filtered {
-        estimates: measured.into_iter().map(|(e, _)| e).collect(),
+        estimates,
         smoothed: smoothed.into_iter().map(|(e, _)| e).collect(),
-        counters: node.counters,
+        counters,
     })
 }
 
@@ -324,8 +362,8 @@ pub fn stream_offline<const P: usize>(
     splice: SpliceSettings,
     retention_s: f64,
     product: &ProductConfig,
-) -> Result<Streamed, EstimateError> {
-    let filtered = filter::<P>(gyro, stars, tuning, product)?;
+) -> Result<Streamed, RunError> {
+    let (estimates, counters, smoother) = filter_smoothing::<P>(gyro, stars, tuning, product)?;
     let mut detector = GapDetector::new(gaps);
     let mut engine = SpliceEngine::<P>::new(tuning, splice, retention_s);
     let mut gap_events = Vec::new();
@@ -361,7 +399,7 @@ pub fn stream_offline<const P: usize>(
     gap_events.append(&mut fresh);
     engine.poll(&mut served)?;
     Ok(Streamed {
-        filtered,
+        filtered: finish_filtered(estimates, counters, smoother)?,
         gap_events,
         served,
     })

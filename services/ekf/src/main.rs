@@ -8,9 +8,10 @@
 
 use std::time::Duration;
 
+use anyhow::Context;
 use clap::Parser;
 use padstream::estimators::{C6, C15, FilterTuning};
-use padstream::nodes::definitive::{DefinitiveSmoother, RatedEstimate};
+use padstream::nodes::definitive::{DefinitiveSmoother, RatedEstimate, SmootherThread};
 use padstream::nodes::filter_node::FilterNode;
 use padstream::nodes::message_conversions::estimate_to_wire;
 use padstream::nodes::one_process::launch_tuning;
@@ -99,8 +100,13 @@ fn run<const C: usize>(
     p: &Ports,
     health: &Health,
     tuning: FilterTuning,
-    mut smoother: Option<DefinitiveSmoother>,
+    smoother: Option<DefinitiveSmoother>,
 ) -> anyhow::Result<(NodeCounters, u64)> {
+    // The smoother's blocks run beside the stream, which never waits for them.
+    let mut smoother = smoother
+        .map(SmootherThread::spawn)
+        .transpose()
+        .context("starting the definitive smoother's thread")?;
     let mut node = FilterNode::<C>::new(tuning);
     let mut estimates = Vec::new();
     let mut events = Vec::new();
@@ -132,9 +138,11 @@ fn run<const C: usize>(
             }
             seq += 1;
         }
+        let produced = !estimates.is_empty();
         if let Some(smoother) = &mut smoother {
+            smoother.push(std::mem::take(&mut estimates), std::mem::take(&mut events))?;
             smoothed.clear();
-            smoother.push(&estimates, &events, &mut smoothed)?;
+            smoother.take_rows(&mut smoothed)?;
             send_smoothed(p, &smoothed, smoother_id, &mut smoothed_seq, &mut counters);
         }
         counters.received = node.counters.received;
@@ -147,7 +155,7 @@ fn run<const C: usize>(
             node.report_unused_stars();
             break;
         }
-        if !busy && estimates.is_empty() {
+        if !busy && !produced {
             ws.wait(IDLE_WAIT)?;
         }
     }
@@ -157,7 +165,7 @@ fn run<const C: usize>(
         last_time_ns: 0,
     })?;
     // The smoother's last rows need every datum: they go after the filter's end.
-    if let (Some(smoother), Some((_, end))) = (&mut smoother, &p.smoothed) {
+    if let (Some(smoother), Some((_, end))) = (smoother.take(), &p.smoothed) {
         smoothed.clear();
         smoother.finish(&mut smoothed)?;
         send_smoothed(p, &smoothed, smoother_id, &mut smoothed_seq, &mut counters);
