@@ -12,6 +12,7 @@
 use std::io::{self, Write};
 
 use crate::attitude::to_wire;
+use crate::formats::float_text::write_sci;
 use crate::offline::{ProductRow, Source};
 use crate::time::calendar::{TaiNs, format_tai};
 
@@ -151,7 +152,12 @@ impl<W: Write> AemWriter<W> {
         let rows = std::mem::take(&mut self.rows);
         for (t, [x, y, z, w]) in &rows {
             let e = format_tai(TaiNs(self.header.epoch.0 + t));
-            writeln!(self.out, "{e} {x:e} {y:e} {z:e} {w:e}")?;
+            write!(self.out, "{e}")?;
+            for v in [x, y, z, w] {
+                self.out.write_all(b" ")?;
+                write_sci(&mut self.out, *v)?;
+            }
+            self.out.write_all(b"\n")?;
         }
         writeln!(self.out, "DATA_STOP")?;
         self.written += rows.len() as u64;

@@ -8,6 +8,7 @@ use padstream_messages::{GyroStatus, StarStatus};
 
 use crate::attitude::{Quat, from_wire, to_wire};
 use crate::estimators::{CalibrationEstimate, Estimate};
+use crate::formats::float_text::write_sci;
 use crate::formats::record_errors::{BadKind, ReadError};
 use crate::offline::{Loss, Method, ProductRow, Source};
 use crate::telemetry::{
@@ -278,14 +279,23 @@ impl<W: Write> CsvWriter<W> {
     }
 }
 
-/// `,a,b,c` in shortest round-trip scientific form (reads back to the same f64).
+/// `,a,b,c` in shortest round-trip scientific form (reads back to the same f64; the text
+/// `{:e}` writes, faster: [`super::float_text`]).
 fn vec3(out: &mut impl Write, v: &Vector3<f64>) -> io::Result<()> {
-    write!(out, ",{:e},{:e},{:e}", v.x, v.y, v.z)
+    fields(out, &[v.x, v.y, v.z])
 }
 
 fn quat(out: &mut impl Write, q: &Quat) -> io::Result<()> {
-    let [x, y, z, w] = to_wire(q);
-    write!(out, ",{x:e},{y:e},{z:e},{w:e}")
+    fields(out, &to_wire(q))
+}
+
+/// `,a,b,…` as [`vec3`] writes them.
+fn fields(out: &mut impl Write, values: &[f64]) -> io::Result<()> {
+    for &x in values {
+        out.write_all(b",")?;
+        write_sci(out, x)?;
+    }
+    Ok(())
 }
 
 impl CsvRecord for GyroSample {
@@ -499,9 +509,7 @@ impl CsvRecord for ProductRow {
         vec3(out, &e.attitude_sigma)?;
         vec3(out, &c.bias)?;
         vec3(out, &c.scale_factor)?;
-        for m in c.misalignment {
-            write!(out, ",{m:e}")?;
-        }
+        fields(out, &c.misalignment)?;
         write!(out, ",{},{}", self.source, e.flags)
     }
 

@@ -8,6 +8,7 @@ pub mod aem;
 pub mod attitude_bin;
 pub mod bounded_read;
 pub mod csv;
+pub mod float_text;
 pub mod gyro_axes_file;
 pub mod record_errors;
 pub mod recording;
