@@ -11,6 +11,7 @@ pub mod batch;
 pub mod ekf;
 pub mod events;
 pub mod model;
+pub mod rts_kernel;
 pub mod smoother;
 pub mod tuning;
 pub mod windowed;

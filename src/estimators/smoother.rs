@@ -16,11 +16,13 @@ use nalgebra::{SMatrix, SVector};
 use super::ekf::{Ekf, reset};
 use super::events::Event;
 use super::model::{Calibration, Covariance, Transition, calibration_estimate};
+use super::rts_kernel::rts_step_blocks;
 use super::{Estimate, EstimateError, FilterTuning, flags};
 use crate::attitude::{Quat, small_angle_error};
 use crate::time::MissionTime;
 
-/// One backward step: `C_k = P(k|k) Φ_kᵀ P(k+1|k)⁻¹`, the correction `C_k Δ_{k+1}` to add to
+/// One backward step, for any transition `Φ` (the reference of the smoother's block form,
+/// [`super::rts_kernel::rts_step_blocks`]): `C_k = P(k|k) Φ_kᵀ P(k+1|k)⁻¹`, the correction `C_k Δ_{k+1}` to add to
 /// `x̂(k|k)`, and `P_s(k) = P(k|k) + C_k (P_s(k+1) − P(k+1|k)) C_kᵀ` (algorithms.md §6).
 /// `delta` is `x_s(k+1) ⊟ x̂(k+1|k)`.
 pub fn rts_step<const N: usize>(
@@ -40,17 +42,6 @@ pub fn rts_step<const N: usize>(
     let correction = gain * delta;
     let p = p_filtered + gain * (p_smoothed_next - p_predicted) * gain.transpose();
     Ok((correction, (p + p.transpose()) * 0.5))
-}
-
-fn dense_phi<const C: usize, const N: usize>(t: &Transition<C>) -> SMatrix<f64, N, N> {
-    let mut phi = SMatrix::<f64, N, N>::identity();
-    phi.fixed_view_mut::<3, 3>(0, 0).copy_from(&t.phi11);
-    for i in 0..3 {
-        for j in 0..C {
-            phi[(i, 3 + j)] = t.phi12[(i, j)];
-        }
-    }
-    phi
 }
 
 /// A state of the forward pass: attitude, calibration, covariance.
@@ -255,10 +246,10 @@ fn smooth_core<const C: usize, const N: usize>(
             for k in 0..C {
                 delta[3 + k] = dcal[k];
             }
-            let (correction, p_s) = rts_step(
-                &filtered.covariance.to_dense(),
-                &predicted.covariance.to_dense(),
-                &dense_phi::<C, N>(&steps[i]),
+            let (correction, p_s) = rts_step_blocks::<C, N>(
+                &filtered.covariance,
+                &predicted.covariance,
+                &steps[i],
                 &delta,
                 &smoothed.covariance,
             )?;
