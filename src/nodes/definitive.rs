@@ -119,6 +119,12 @@ impl DefinitiveSmoother {
 /// at full speed (≤ 130 kB a batch, ≈ 33 MB when full) and in a paced run never fills.
 pub const SMOOTHER_QUEUE: usize = 256;
 
+/// Estimates gathered before they go to the smoother's thread. A paced filter node has one
+/// estimate per pass; handing each over would wake the thread (a futex and a context switch on
+/// another core) once per gyro sample, right when the product node must wake for the same
+/// estimate. 256 estimates are 25.6 s of 10 Hz mission time, against a lag of 1500 s.
+pub const SMOOTHER_HANDOFF: usize = 256;
+
 enum Batch {
     Data(Vec<RatedEstimate>, Vec<Event>),
     End,
@@ -130,6 +136,8 @@ enum Batch {
 /// asks for rows, as if the smoother had run there.
 #[derive(Debug)]
 pub struct SmootherThread {
+    /// The filter's output not yet handed over ([`SMOOTHER_HANDOFF`]).
+    pending: (Vec<RatedEstimate>, Vec<Event>),
     batches: Option<SyncSender<Batch>>,
     rows: Receiver<Result<Vec<RatedEstimate>, EstimateError>>,
     thread: Option<JoinHandle<()>>,
@@ -164,19 +172,35 @@ impl SmootherThread {
                 }
             })?;
         Ok(SmootherThread {
+            pending: (Vec::new(), Vec::new()),
             batches: Some(batches),
             rows,
             thread: Some(thread),
         })
     }
 
-    /// The filter's next output (as [`DefinitiveSmoother::push`] takes it). Waits only when
-    /// [`SMOOTHER_QUEUE`] batches are queued. Returns the first error the smoother met.
+    /// The filter's next output (as [`DefinitiveSmoother::push`] takes it), handed over once
+    /// [`SMOOTHER_HANDOFF`] estimates are gathered. Waits only when [`SMOOTHER_QUEUE`] batches
+    /// are queued. Returns the first error the smoother met.
     pub fn push(
         &mut self,
         estimates: Vec<RatedEstimate>,
         events: Vec<Event>,
     ) -> Result<(), EstimateError> {
+        if self.pending.0.is_empty() && self.pending.1.is_empty() {
+            self.pending = (estimates, events);
+        } else {
+            self.pending.0.extend(estimates);
+            self.pending.1.extend(events);
+        }
+        if self.pending.0.len() < SMOOTHER_HANDOFF {
+            return Ok(());
+        }
+        self.hand_over()
+    }
+
+    fn hand_over(&mut self) -> Result<(), EstimateError> {
+        let (estimates, events) = std::mem::take(&mut self.pending);
         if estimates.is_empty() && events.is_empty() {
             return Ok(());
         }
@@ -209,6 +233,7 @@ impl SmootherThread {
     /// Both streams have ended: waits for every row still held, smoothed with all the data,
     /// and appends them to `out`.
     pub fn finish(mut self, out: &mut Vec<RatedEstimate>) -> Result<(), EstimateError> {
+        self.hand_over()?;
         if let Some(batches) = self.batches.take() {
             // A send can fail only if the thread stopped; the receive below says why.
             let _ = batches.send(Batch::End);

@@ -5,6 +5,14 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// The clock of every latency log: wall time, ns since the UNIX epoch (one machine, so one
+/// clock for all the nodes).
+pub fn wall_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::SystemTime::UNIX_EPOCH)
+        .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
+}
+
 /// An open latency log.
 pub struct LatencyLog {
     path: PathBuf,

@@ -82,15 +82,14 @@ pub struct ReplayReport {
     pub late_start: Duration,
 }
 
-fn unix_ns(t: SystemTime) -> i64 {
-    t.duration_since(SystemTime::UNIX_EPOCH)
-        .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
-}
-
-/// The last part of a wait is spent yielding rather than sleeping: a sleep overshoots by the
-/// kernel's timer slack (~50–100 µs), and the replays of a run must send what is due at the same
-/// instant together (a gyro sample and the star watermark that releases it).
-const SPIN: Duration = Duration::from_micros(200);
+/// The last part of a wait is spent yielding rather than sleeping: a sleep overshoots by its
+/// wake-up (the nodes' timer slack is 1 µs, `args::TIMER_SLACK_NS`; a VM's wake-up from idle
+/// takes tens of µs), and the replays of a run must send what is due at the same instant
+/// together (a gyro sample and the star watermark that releases it). It was 200 µs with the
+/// default 50 µs slack: at 100× a gyro sample and a watermark are due every 1 ms, so the two
+/// replays spun 40 % of a core, and `perf sched` showed the filter node runnable behind them for
+/// up to 4 ms.
+const SPIN: Duration = Duration::from_micros(60);
 
 /// Waits until `due` (wall clock); returns at once if it has passed.
 fn sleep_until(due: SystemTime) {
@@ -159,6 +158,8 @@ pub fn replay<T: Replayed>(
             }
             sleep_until(wall_of(due));
         }
+        // The latency starts when the sample is available, just before it is sent.
+        let available = log.is_some().then(crate::latency_log::wall_ns);
         match data.send(*m) {
             Ok(_) => report.counters.published += 1,
             Err(e) => {
@@ -173,7 +174,7 @@ pub fn replay<T: Replayed>(
                 "{},{},{}",
                 m.seq(),
                 m.time_ns(),
-                unix_ns(SystemTime::now())
+                available.unwrap_or(0)
             ))
         {
             tracing::error!("latency log: {e}; no longer logged");

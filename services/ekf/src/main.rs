@@ -16,6 +16,7 @@ use padstream::nodes::filter_node::FilterNode;
 use padstream::nodes::message_conversions::estimate_to_wire;
 use padstream::nodes::one_process::launch_tuning;
 use padstream_bus::args::NodeArgs;
+use padstream_bus::latency_log::{LatencyLog, wall_ns};
 use padstream_bus::sensors::{FeedState, SensorInputs};
 use padstream_bus::{Health, NodeCounters, Sender, WaitSet};
 use padstream_messages::topics::{FilterName, Stream, Topic, qos};
@@ -82,10 +83,17 @@ fn main() -> anyhow::Result<()> {
     let tuning = launch_tuning(&launch)?.values;
     let smoother = primary
         .then(|| DefinitiveSmoother::new(states, tuning, launch.product.lag, launch.product.step));
+    let log = cli
+        .node
+        .latency_log
+        .as_deref()
+        .map(|p| LatencyLog::create(p, "time_ns,wall_ns"))
+        .transpose()
+        .map_err(anyhow::Error::msg)?;
     let counters = if states == 6 {
-        run::<C6>(&ports, health, tuning, smoother)?
+        run::<C6>(&ports, health, tuning, smoother, log)?
     } else {
-        run::<C15>(&ports, health, tuning, smoother)?
+        run::<C15>(&ports, health, tuning, smoother, log)?
     };
     println!(
         "{}",
@@ -101,6 +109,7 @@ fn run<const C: usize>(
     health: &Health,
     tuning: FilterTuning,
     smoother: Option<DefinitiveSmoother>,
+    mut log: Option<LatencyLog>,
 ) -> anyhow::Result<(NodeCounters, u64)> {
     // The smoother's blocks run beside the stream, which never waits for them.
     let mut smoother = smoother
@@ -129,6 +138,7 @@ fn run<const C: usize>(
         node.poll_measured(&mut estimates, &mut events)?;
         for (e, measured) in &estimates {
             let rate = e.calibration.corrected_rate(measured);
+            let leaving = log.is_some().then(wall_ns);
             match p.out.send(estimate_to_wire(e, seq, filter, &rate)) {
                 Ok(_) => counters.published += 1,
                 Err(err) => {
@@ -137,6 +147,14 @@ fn run<const C: usize>(
                 }
             }
             seq += 1;
+            // `launch --latency`: when each estimate left (just before its send), to split
+            // the pipeline's latency in two hops.
+            if let (Some(l), Some(at)) = (&mut log, leaving)
+                && let Err(err) = l.record(format_args!("{},{at}", e.time.ns()))
+            {
+                tracing::error!("latency log: {err}; no longer logged");
+                log = None;
+            }
         }
         let produced = !estimates.is_empty();
         if let Some(smoother) = &mut smoother {
@@ -175,6 +193,9 @@ fn run<const C: usize>(
             last_time_ns: 0,
         })?;
         tracing::info!(rows = smoothed_seq, "smoothed rows published");
+    }
+    if let Some(Err(err)) = log.map(LatencyLog::finish) {
+        tracing::error!("latency log: {err}");
     }
     for r in &node.rejections {
         tracing::warn!(stream = r.stream, seq = r.seq, reason = %r.reason, "rejected");

@@ -6,13 +6,13 @@
 //! (`attitude/smoothed`) — or, when the primary filter is a plug-in, from its own rows —
 //! spliced, as rows are released.
 
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, Instant};
 
 use clap::Parser;
 use std::collections::{HashMap, VecDeque};
 
 use padstream::nodes::buffers::Shrinkable;
-use padstream_bus::latency_log::LatencyLog;
+use padstream_bus::latency_log::{LatencyLog, wall_ns};
 
 use anyhow::Context;
 use padstream::launch::NodeKind;
@@ -61,7 +61,7 @@ impl FilterPorts {
         batch.clear();
         while let Some(m) = self.rx.try_receive()? {
             if let Some(r) = receipts.as_deref_mut() {
-                r.record(format_args!("{},{}", m.time_ns, unix_ns()))
+                r.record(format_args!("{},{}", m.time_ns, wall_ns()))
                     .map_err(anyhow::Error::msg)?;
             }
             batch.push(m);
@@ -469,12 +469,6 @@ fn with_filters(counters: &NodeCounters, filters: &[FilterStream]) -> NodeCounte
         c.rejected += f.intake.rejected_total();
     }
     c
-}
-
-fn unix_ns() -> i64 {
-    SystemTime::now()
-        .duration_since(SystemTime::UNIX_EPOCH)
-        .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
 }
 
 /// The launcher's progress bar reads `{"progress_ns": …}` lines (mission time written); a few

@@ -527,7 +527,15 @@ fn update_bar(
 }
 
 /// The names of the gyro replay and the product node, whose logs are joined.
-fn nodes_of(launch: &Launch) -> (Option<String>, Option<String>) {
+/// The gyro replay, the primary filter (when it is padstream's, which logs its sends) and the
+/// product node of a launch, by name.
+struct LatencyNodes {
+    gyro: Option<String>,
+    filter: Option<String>,
+    product: Option<String>,
+}
+
+fn nodes_of(launch: &Launch) -> LatencyNodes {
     let find = |k: NodeKind| {
         launch
             .nodes
@@ -535,31 +543,60 @@ fn nodes_of(launch: &Launch) -> (Option<String>, Option<String>) {
             .find(|n| n.kind == k)
             .map(|n| n.name.clone())
     };
-    (find(NodeKind::GyroReplay), find(NodeKind::Product))
+    LatencyNodes {
+        gyro: find(NodeKind::GyroReplay),
+        filter: launch
+            .primary_filter()
+            .filter(|(_, n)| n.kind == NodeKind::Ekf)
+            .map(|(f, _)| f.as_str().to_string()),
+        product: find(NodeKind::Product),
+    }
 }
 
-/// Joins the latency logs, prints the distribution and writes `latency.json`. The first 10 s
-/// of mission time are start-up (connections, a replay ready late) and left out.
-fn report_latency(
-    dir: &Path,
-    out: &Path,
-    (gyro, product): &(Option<String>, Option<String>),
-) -> anyhow::Result<()> {
-    let (Some(gyro), Some(product)) = (gyro, product) else {
+/// Joins the latency logs, prints the distribution and writes `latency.json`; with the
+/// primary filter's log also the two hops, gyro → filter (the filter's wake-up, merge and
+/// update, up to its send) and filter → product (the product's wake-up), to show which one
+/// the tail is in. The first 10 s of mission time are start-up (connections, a replay ready
+/// late) and left out.
+fn report_latency(dir: &Path, out: &Path, nodes: &LatencyNodes) -> anyhow::Result<()> {
+    use padstream::nodes::latency::{LatencyStats, latency_stats, read_log};
+    let (Some(gyro), Some(product)) = (&nodes.gyro, &nodes.product) else {
         bail!("--latency needs a gyro-replay and a product node");
     };
-    let sent = padstream::nodes::latency::read_log(&dir.join(format!("{gyro}.csv")))?;
-    let received = padstream::nodes::latency::read_log(&dir.join(format!("{product}.csv")))?;
-    let Some(stats) = padstream::nodes::latency::latency_stats(&sent, &received, 10_000_000_000)
-    else {
+    const SKIP_NS: i64 = 10_000_000_000;
+    let sent = read_log(&dir.join(format!("{gyro}.csv")))?;
+    let received = read_log(&dir.join(format!("{product}.csv")))?;
+    let Some(stats) = latency_stats(&sent, &received, SKIP_NS) else {
         bail!("latency: no epoch was both sent and received after the first 10 s");
     };
-    println!(
-        "gyro → product latency over {} epochs: p50 {:.0} µs, p90 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs",
-        stats.epochs, stats.p50_us, stats.p90_us, stats.p99_us, stats.p999_us, stats.max_us
-    );
+    let line = |what: &str, s: &LatencyStats| {
+        println!(
+            "{what} latency over {} epochs: p50 {:.0} µs, p90 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs",
+            s.epochs, s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us
+        )
+    };
+    line("gyro → product", &stats);
+    let mut json = serde_json::to_value(stats)?;
+    if let Some(filter) = &nodes.filter {
+        let published = read_log(&dir.join(format!("{filter}.csv")))?;
+        let hops = [
+            ("gyro_to_filter", "  gyro → filter", &sent, &published),
+            (
+                "filter_to_product",
+                "  filter → product",
+                &published,
+                &received,
+            ),
+        ];
+        for (key, what, from, to) in hops {
+            if let Some(s) = latency_stats(from, to, SKIP_NS) {
+                line(what, &s);
+                json["hops"][key] = serde_json::to_value(s)?;
+            }
+        }
+    }
     let path = out.join("latency.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&stats)? + "\n")
+    std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }

@@ -249,7 +249,10 @@ impl Attempt<'_> {
             cmd.arg("--wall-start").arg(w.to_string());
         }
         if let Some(dir) = &self.latency_dir
-            && matches!(node.kind, NodeKind::GyroReplay | NodeKind::Product)
+            && matches!(
+                node.kind,
+                NodeKind::GyroReplay | NodeKind::Ekf | NodeKind::Product
+            )
         {
             cmd.arg("--latency-log")
                 .arg(dir.join(format!("{}.csv", node.name)));
