@@ -48,68 +48,74 @@ fn fast_is_exact(x: f64) -> bool {
     m != 0 && e + (m.trailing_zeros() as i32) < -26
 }
 
-/// Rewrites zmij's text of a finite non-zero float (`-0.00123`, `1.5e-7`, `123.25`, `1e16`)
-/// in `core::fmt`'s scientific form (`-1.23e-3`, `1.5e-7`, `1.2325e2`, `1e16`) into `out`;
-/// returns the length.
+/// Rewrites zmij's text of a finite non-zero float (`-0.00123`, `1.5e-7`, `12.25`, `1e+16`)
+/// in `core::fmt`'s scientific form (`-1.23e-3`, `1.5e-7`, `1.225e1`, `1e16`) into `out`;
+/// returns the length. zmij writes no trailing zeros but the `.0` of a whole number.
 fn to_scientific(text: &[u8], out: &mut [u8; LONGEST]) -> usize {
-    let (negative, text) = match text.split_first() {
-        Some((b'-', rest)) => (true, rest),
-        _ => (false, text),
-    };
-    let (mantissa, exponent) = match text.iter().position(|&c| c == b'e') {
-        Some(i) => (&text[..i], parse_exponent(&text[i + 1..])),
-        None => (text, 0),
-    };
-    let mut digits = [0u8; 24];
-    let mut count = 0;
-    let mut point = None;
-    for &c in mantissa {
-        if c == b'.' {
-            point = Some(count);
-        } else if count < digits.len() {
-            digits[count] = c;
-            count += 1;
-        }
-    }
-    let point = point.unwrap_or(count) as i32;
-    let leading = digits[..count].iter().take_while(|&&c| c == b'0').count();
-    let trailing = digits[leading..count]
-        .iter()
-        .rev()
-        .take_while(|&&c| c == b'0')
-        .count();
-    let significant = &digits[leading..count - trailing];
-    let power = point - leading as i32 - 1 + exponent;
     let mut n = 0;
-    let mut put = |c: u8| {
-        out[n] = c;
-        n += 1;
-    };
-    if negative {
-        put(b'-');
-    }
-    if let Some((first, rest)) = significant.split_first() {
-        put(*first);
-        if !rest.is_empty() {
-            put(b'.');
-            rest.iter().for_each(|&c| put(c));
+    let text = match text.split_first() {
+        Some((b'-', rest)) => {
+            out[0] = b'-';
+            n = 1;
+            rest
         }
-    }
-    put(b'e');
+        _ => text,
+    };
+    let mut put = |bytes: &[u8]| {
+        out[n..n + bytes.len()].copy_from_slice(bytes);
+        n += bytes.len();
+    };
+    let power = if let Some(e) = text.iter().position(|&c| c == b'e') {
+        // Already `d[.ddd]e±XX`: the mantissa as it is, the exponent without `+` or leading 0s.
+        put(&text[..e]);
+        parse_exponent(&text[e + 1..])
+    } else {
+        let point = text.iter().position(|&c| c == b'.').unwrap_or(text.len());
+        let (whole, fraction) = (&text[..point], text.get(point + 1..).unwrap_or(&[]));
+        let fraction = match fraction {
+            [b'0'] => &[][..],
+            f => f,
+        };
+        if whole == b"0" {
+            // 0.000ddd: the digits after the zeros.
+            let zeros = fraction.iter().take_while(|&&c| c == b'0').count();
+            let (first, rest) = fraction[zeros..].split_first().unwrap_or((&b'0', &[]));
+            put(std::slice::from_ref(first));
+            if !rest.is_empty() {
+                put(b".");
+                put(rest);
+            }
+            -(zeros as i32) - 1
+        } else {
+            // ddd.ddd: the first digit, then the rest of both parts.
+            let (first, rest) = whole.split_first().unwrap_or((&b'0', &[]));
+            put(std::slice::from_ref(first));
+            if !rest.is_empty() || !fraction.is_empty() {
+                put(b".");
+                put(rest);
+                put(fraction);
+            }
+            whole.len() as i32 - 1
+        }
+    };
+    put(b"e");
     if power < 0 {
-        put(b'-');
+        put(b"-");
     }
     let p = power.unsigned_abs();
-    let mut started = false;
-    for d in [p / 100, p / 10 % 10, p % 10] {
-        started |= d != 0;
-        if started {
-            put(b'0' + d as u8);
-        }
-    }
-    if !started {
-        put(b'0');
-    }
+    let digits = [
+        b'0' + (p / 100) as u8,
+        b'0' + (p / 10 % 10) as u8,
+        b'0' + (p % 10) as u8,
+    ];
+    let skip = if p >= 100 {
+        0
+    } else if p >= 10 {
+        1
+    } else {
+        2
+    };
+    put(&digits[skip..]);
     n
 }
 

@@ -634,12 +634,28 @@ pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, Run
         }
     };
     let product = out.join(crate::nodes::run_outputs::PRODUCT_FILE);
-    let mut files = ProductFiles::create_quicklook(&out, launch, &epoch)?;
-    files.push(&quicklook)?;
-    files.finish()?;
-    let mut files = ProductFiles::create(&out, launch, &epoch)?;
-    files.push(&rows)?;
-    let written = files.finish()?;
+    // The quicklook and the definitive product are separate files: one is written on another
+    // thread while this one writes the other (formatting is most of the cost).
+    let (quick, written) = std::thread::scope(|s| {
+        let quick = s.spawn(|| -> Result<usize, WriteError> {
+            let mut files = ProductFiles::create_quicklook(&out, launch, &epoch)?;
+            files.push(&quicklook)?;
+            files.finish()
+        });
+        let written = (|| -> Result<usize, WriteError> {
+            let mut files = ProductFiles::create(&out, launch, &epoch)?;
+            files.push(&rows)?;
+            files.finish()
+        })();
+        (
+            quick
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
+            written,
+        )
+    });
+    quick?;
+    let written = written?;
     let nodes = json!({
         "ekf": {
             "received": counters.received,
