@@ -12,6 +12,8 @@ use std::time::Instant;
 
 use nalgebra::Vector3;
 use padstream::attitude::from_wire;
+use padstream::estimators::model::{Covariance, Transition};
+use padstream::estimators::rts_kernel::rts_step_blocks;
 use padstream::estimators::{CalibrationEstimate, Estimate};
 use padstream::formats::attitude_bin::AttitudeBinWriter;
 use padstream::formats::csv::{CsvWriter, FileMeta};
@@ -64,6 +66,35 @@ fn rows(n: usize) -> Vec<ProductRow> {
         .collect()
 }
 
+/// One 15-state backward step's inputs, fixed: a well-conditioned SPD filtered covariance, a
+/// slow rotation, its prediction with process noise.
+fn rts_inputs() -> (
+    Covariance<12>,
+    Covariance<12>,
+    Transition<12>,
+    nalgebra::SVector<f64, 15>,
+    nalgebra::SMatrix<f64, 15, 15>,
+) {
+    use nalgebra::{Matrix3, SMatrix, SVector};
+    let m = SMatrix::<f64, 15, 15>::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 * 1e-2);
+    let p = (m * m.transpose() + SMatrix::identity()) * 1e-10;
+    let t = Transition::<12> {
+        phi11: Matrix3::new(1.0, -1e-4, 2e-5, 1e-4, 1.0, -3e-5, -2e-5, 3e-5, 1.0),
+        phi12: SMatrix::<f64, 3, 12>::from_fn(|i, j| -0.1 * ((i + j) % 3) as f64),
+    };
+    let mut phi = SMatrix::<f64, 15, 15>::identity();
+    phi.fixed_view_mut::<3, 3>(0, 0).copy_from(&t.phi11);
+    phi.fixed_view_mut::<3, 12>(0, 3).copy_from(&t.phi12);
+    let predicted = phi * p * phi.transpose() + SMatrix::identity() * 1e-13;
+    (
+        Covariance::from_dense(&p),
+        Covariance::from_dense(&predicted),
+        t,
+        SVector::from_fn(|i, _| 1e-7 * i as f64),
+        p * 0.9,
+    )
+}
+
 fn meta() -> FileMeta {
     FileMeta {
         epoch: "2003-10-01T00:00:00".into(),
@@ -95,6 +126,7 @@ fn main() {
         .collect();
     let series = Series::from_rate(0.1, &rate);
     let octave = TauGrid::Octave.factors(0.1, (series.longest() - 1) / 2);
+    let (filtered, predicted, transition, delta, smoothed) = rts_inputs();
     let mut workloads: Vec<(&str, Workload)> = vec![
         (
             "product_csv_50000_rows",
@@ -122,6 +154,25 @@ fn main() {
                 // Ten passes: a workload of the reference's order, well above timer noise.
                 (0..10)
                     .map(|_| deviation(&series, Deviation::Oadev, &octave).len() as f64)
+                    .sum()
+            }),
+        ),
+        (
+            // The definitive smoother's step, most of a one-day run's CPU.
+            "rts_block_step_15_x10000",
+            Box::new(|| {
+                (0..10_000)
+                    .map(|_| {
+                        let (c, p) = rts_step_blocks::<12, 15>(
+                            black_box(&filtered),
+                            black_box(&predicted),
+                            black_box(&transition),
+                            black_box(&delta),
+                            black_box(&smoothed),
+                        )
+                        .expect("positive definite");
+                        c[0] + p[(14, 14)]
+                    })
                     .sum()
             }),
         ),

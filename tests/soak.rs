@@ -103,6 +103,13 @@ fn the_short_soak_passes_every_invariant_with_its_faults_recovered() {
         );
     }
     assert!(report["latency"]["p99_us"].as_f64().is_some());
+    // The two hops of the primary filter: each stamped just before its send, so every hop's
+    // median is positive (stamps taken after the send made filter → product negative).
+    for hop in ["gyro_to_filter", "filter_to_product"] {
+        let h = &report["latency"]["hops"][hop];
+        assert!(h["epochs"].as_u64().is_some_and(|n| n > 1000), "{hop}: {h}");
+        assert!(h["p50_us"].as_f64().is_some_and(|p| p > 0.0), "{hop}: {h}");
+    }
     // The plot is a PNG.
     let png = std::fs::read(out.join("soak.png")).expect("soak.png");
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
