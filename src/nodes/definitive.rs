@@ -330,4 +330,38 @@ mod tests {
             );
         }
     }
+
+    /// A smoother that fails (an initial calibration sigma of NaN: no covariance is positive
+    /// definite) fails the same way on its thread: the error comes out of `push` or `finish`,
+    /// with no row after it, and nothing hangs.
+    #[test]
+    fn the_threads_error_is_the_callers_error() {
+        let (estimates, events) = filter_output();
+        let tuning = FilterTuning {
+            initial_calibration_sigma: f64::NAN,
+            ..FilterTuning::default()
+        };
+        let new = || DefinitiveSmoother::new(15, tuning, 60.0, 25.0);
+        let mut inline = new();
+        let mut here = Vec::new();
+        let want = inline
+            .push(&estimates, &events, &mut here)
+            .and_then(|()| inline.finish(&mut here))
+            .expect_err("a NaN covariance fails");
+        assert!(
+            matches!(want, EstimateError::NotPositiveDefinite { .. }),
+            "{want}"
+        );
+        let mut thread = SmootherThread::spawn(new()).expect("spawn");
+        let mut there = Vec::new();
+        let got = events
+            .chunks(500)
+            .try_for_each(|chunk| thread.push(Vec::new(), chunk.to_vec()))
+            .and_then(|()| thread.take_rows(&mut there))
+            .err()
+            .map_or_else(|| thread.finish(&mut there), Err)
+            .expect_err("the thread's error");
+        assert_eq!(got, want);
+        assert!(there.is_empty(), "{} rows before the error", there.len());
+    }
 }
