@@ -40,8 +40,8 @@ pub struct NodeArgs {
     /// run's stall timeout (`[supervision] stall_timeout`), given by the launcher.
     #[arg(long, default_value_t = 10.0)]
     pub stall_timeout: f64,
-    /// Write the wall-clock time of every message sent (replays) or received (product) here,
-    /// for latency measurements.
+    /// Write the wall-clock time of every message sent (replays, filters) or received
+    /// (product) here, for latency measurements.
     #[arg(long)]
     pub latency_log: Option<PathBuf>,
     /// The run's overrides of the launch file's input policy.
@@ -79,6 +79,17 @@ impl NodeArgs {
             .map_err(|e| e.to_string())?
             .supervised(health, patience);
         Ok((launch, bus))
+    }
+
+    /// The latency log of `--latency-log`, created with the CSV `header`, if asked for.
+    pub fn open_latency_log(
+        &self,
+        header: &str,
+    ) -> Result<Option<crate::latency_log::LatencyLog>, String> {
+        self.latency_log
+            .as_deref()
+            .map(|p| crate::latency_log::LatencyLog::create(p, header))
+            .transpose()
     }
 
     /// The peer timeout.

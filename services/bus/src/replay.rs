@@ -255,12 +255,7 @@ pub fn replay_node<T: Replayed>(
         wall_start: cli.node.wall_start(),
         watermark_period_ns: first_gyro.map(|g| g.1),
     };
-    let mut log = cli
-        .node
-        .latency_log
-        .as_deref()
-        .map(|p| LatencyLog::create(p, "seq,time_ns,wall_ns"))
-        .transpose()?;
+    let mut log = cli.node.open_latency_log("seq,time_ns,wall_ns")?;
     let report = replay(
         &data,
         &end,

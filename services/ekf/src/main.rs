@@ -85,10 +85,7 @@ fn main() -> anyhow::Result<()> {
         .then(|| DefinitiveSmoother::new(states, tuning, launch.product.lag, launch.product.step));
     let log = cli
         .node
-        .latency_log
-        .as_deref()
-        .map(|p| LatencyLog::create(p, "time_ns,wall_ns"))
-        .transpose()
+        .open_latency_log("time_ns,wall_ns")
         .map_err(anyhow::Error::msg)?;
     let counters = if states == 6 {
         run::<C6>(&ports, health, tuning, smoother, log)?

@@ -199,10 +199,7 @@ fn main() -> anyhow::Result<()> {
     let (mut gaps_done, mut chunks_done) = (sp.is_none(), sp.is_none());
     let mut receipts = cli
         .node
-        .latency_log
-        .as_deref()
-        .map(|p| LatencyLog::create(p, "time_ns,wall_ns"))
-        .transpose()
+        .open_latency_log("time_ns,wall_ns")
         .map_err(anyhow::Error::msg)?;
     let mut batch = Vec::new();
     let mut progress = Progress::default();
