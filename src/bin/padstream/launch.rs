@@ -526,7 +526,6 @@ fn update_bar(
     }
 }
 
-/// The names of the gyro replay and the product node, whose logs are joined.
 /// The gyro replay, the primary filter (when it is padstream's, which logs its sends) and the
 /// product node of a launch, by name.
 struct LatencyNodes {
