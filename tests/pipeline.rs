@@ -244,3 +244,63 @@ fn ctrl_c_stops_the_run_and_cleans_up() {
     let shm = shm_of(pid);
     assert!(shm.is_empty(), "shared memory left behind: {shm:?}");
 }
+
+/// The affinity of a process (`Cpus_allowed_list` of its `/proc/<pid>/status`).
+fn cpus_allowed(pid: &str) -> String {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .map(|v| v.trim().to_string())
+        .unwrap_or_default()
+}
+
+/// `--cpus 0` puts the launcher and each of the six nodes on CPU 0 (their affinity, read while
+/// they run); a list the machine cannot honour is refused, naming `--cpus`, before any node
+/// starts.
+#[test]
+fn cpus_pins_the_launcher_and_every_node() {
+    let tmp = tempfile::tempdir().unwrap();
+    let launcher = launch_default_paced(&tmp.path().join("pinned"), &["--cpus", "0"]);
+    let pid = launcher.id();
+    wait_for_rows(
+        &tmp.path().join("pinned").join("quicklook.csv.partial"),
+        100,
+    );
+    let nodes = Command::new("pgrep")
+        .args(["-f", &format!("prefix r{pid}x")])
+        .output()
+        .unwrap();
+    let nodes: Vec<String> = String::from_utf8_lossy(&nodes.stdout)
+        .lines()
+        .map(str::to_string)
+        .collect();
+    let affinity: Vec<String> = nodes.iter().map(|p| cpus_allowed(p)).collect();
+    let launcher_affinity = cpus_allowed(&pid.to_string());
+    Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status()
+        .unwrap();
+    let _ = launcher.wait_with_output().unwrap();
+    assert_eq!(nodes.len(), 6, "{nodes:?}");
+    assert_eq!(launcher_affinity, "0");
+    assert!(affinity.iter().all(|a| a == "0"), "{affinity:?}");
+
+    for (cpus, why) in [("4095", "--cpus"), ("2-1", "backwards"), ("one", "`one`")] {
+        let o = padstream(&[
+            "launch",
+            "launch/default.toml",
+            "--cpus",
+            cpus,
+            "--out",
+            tmp.path().join("refused").to_str().unwrap(),
+        ]);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "--cpus {cpus} was accepted");
+        assert!(stderr.contains(why), "--cpus {cpus}: {stderr}");
+    }
+    assert!(
+        !tmp.path().join("refused").exists(),
+        "a refused launch wrote output"
+    );
+}

@@ -44,6 +44,12 @@ pub struct Args {
     /// Restart policy of every node, over the launch file's (`never`, `on-failure`).
     #[arg(long)]
     restart: Option<Restart>,
+    /// Run the launcher and every node on these CPUs only (`0`, `0,1`, `0-3`; Linux affinity,
+    /// which the nodes inherit). For a paced run's quicklook latency on a VM: on one CPU each
+    /// hop wakes a process on the CPU that is already awake instead of an idle virtual CPU
+    /// (README, "Throughput and latency"). At `max` speed it costs throughput.
+    #[arg(long, value_parser = parse_cpus)]
+    cpus: Option<CpuList>,
     #[command(flatten)]
     input: padstream::launch::InputArgs,
     /// The product's creation date (s since 1970) over the launch's own start: the soak
@@ -63,6 +69,7 @@ impl Args {
             start_delay: 5.0,
             grace: 5.0,
             restart: None,
+            cpus: None,
             input: padstream::launch::InputArgs::default(),
             created_unix_s: None,
         }
@@ -160,6 +167,9 @@ pub fn run_monitored(args: Args, monitor: &mut dyn Monitor) -> anyhow::Result<()
             files,
             "removed the resources of runs whose launcher is gone"
         );
+    }
+    if let Some(CpuList(cpus)) = &args.cpus {
+        pin_to(cpus)?;
     }
     let mut nodes = launch.nodes.clone();
     nodes.sort_by_key(|n| start_order(n.kind));
@@ -526,6 +536,51 @@ fn update_bar(
     }
 }
 
+/// The CPUs of `--cpus`.
+#[derive(Debug, Clone, PartialEq)]
+struct CpuList(Vec<usize>);
+
+/// `--cpus`: a list of CPU numbers and ranges, `0,2-3`.
+fn parse_cpus(s: &str) -> Result<CpuList, String> {
+    let number = |t: &str| {
+        t.trim()
+            .parse::<usize>()
+            .map_err(|_| format!("`{t}` is not a CPU number (a list like 0,2-3)"))
+    };
+    let mut cpus = Vec::new();
+    for part in s.split(',') {
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b) = (number(a)?, number(b)?);
+                if a > b {
+                    return Err(format!("`{part}`: the range runs backwards"));
+                }
+                cpus.extend(a..=b);
+            }
+            None => cpus.push(number(part)?),
+        }
+    }
+    Ok(CpuList(cpus))
+}
+
+/// Restricts this process, and so every node it starts, to `cpus`.
+fn pin_to(cpus: &[usize]) -> anyhow::Result<()> {
+    let mut set = nix::sched::CpuSet::new();
+    for &c in cpus {
+        set.set(c).map_err(|e| {
+            anyhow::anyhow!(
+                "--cpus: CPU {c}: {e} (at most {})",
+                nix::sched::CpuSet::count()
+            )
+        })?;
+    }
+    nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set).map_err(|e| {
+        anyhow::anyhow!("--cpus {cpus:?}: {e} (is each of them online? `nproc` counts them)")
+    })?;
+    tracing::info!(?cpus, "launcher and nodes pinned");
+    Ok(())
+}
+
 /// The gyro replay, the primary filter (when it is padstream's, which logs its sends) and the
 /// product node of a launch, by name.
 struct LatencyNodes {
@@ -623,5 +678,19 @@ impl TuningFile {
 impl Drop for TuningFile {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{CpuList, parse_cpus};
+
+    #[test]
+    fn cpu_lists_parse_and_bad_ones_say_why() {
+        assert_eq!(parse_cpus("0"), Ok(CpuList(vec![0])));
+        assert_eq!(parse_cpus("0,2-4"), Ok(CpuList(vec![0, 2, 3, 4])));
+        assert!(parse_cpus("3-1").unwrap_err().contains("backwards"));
+        assert!(parse_cpus("x").unwrap_err().contains("`x`"));
+        assert!(parse_cpus("1,").is_err());
     }
 }
