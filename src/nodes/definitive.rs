@@ -284,6 +284,34 @@ mod tests {
         (estimates, events)
     }
 
+    /// Pushes the filter's output in batches of `batch` events, each with the estimates of the
+    /// gyro epochs its events reach (as the filter node's polls do), taking rows as it goes.
+    fn feed(
+        thread: &mut SmootherThread,
+        estimates: &[RatedEstimate],
+        events: &[Event],
+        batch: usize,
+        rows: &mut Vec<RatedEstimate>,
+    ) -> Result<(), EstimateError> {
+        let mut i = 0;
+        for chunk in events.chunks(batch) {
+            let reached = chunk.iter().rev().find_map(|e| match e {
+                Event::Record { time, .. } => Some(*time),
+                _ => None,
+            });
+            let n = reached.map_or(0, |t| {
+                estimates[i..]
+                    .iter()
+                    .take_while(|(e, _)| e.time <= t)
+                    .count()
+            });
+            thread.push(estimates[i..i + n].to_vec(), chunk.to_vec())?;
+            i += n;
+            thread.take_rows(rows)?;
+        }
+        thread.push(estimates[i..].to_vec(), Vec::new())
+    }
+
     /// The thread makes the rows the caller's thread makes, bit for bit and in order, whatever
     /// the batches (blocks released inside one included: lag 60 s, step 25 s). A batch carries
     /// the estimates of the gyro epochs its events reach, as the filter node's polls do.
@@ -299,27 +327,7 @@ mod tests {
         for batch in [1, 211, 20_000] {
             let mut thread = SmootherThread::spawn(new()).expect("spawn");
             let mut there = Vec::new();
-            let mut i = 0;
-            for chunk in events.chunks(batch) {
-                let reached = chunk.iter().rev().find_map(|e| match e {
-                    Event::Record { time, .. } => Some(*time),
-                    _ => None,
-                });
-                let n = reached.map_or(0, |t| {
-                    estimates[i..]
-                        .iter()
-                        .take_while(|(e, _)| e.time <= t)
-                        .count()
-                });
-                thread
-                    .push(estimates[i..i + n].to_vec(), chunk.to_vec())
-                    .expect("push");
-                i += n;
-                thread.take_rows(&mut there).expect("rows");
-            }
-            thread
-                .push(estimates[i..].to_vec(), Vec::new())
-                .expect("push");
+            feed(&mut thread, &estimates, &events, batch, &mut there).expect("push");
             thread.finish(&mut there).expect("finish");
             assert_eq!(there.len(), here.len(), "batches of {batch} events");
             let same = there.iter().zip(&here).filter(|(a, b)| a == b).count();
@@ -332,8 +340,8 @@ mod tests {
     }
 
     /// A smoother that fails (an initial calibration sigma of NaN: no covariance is positive
-    /// definite) fails the same way on its thread: the error comes out of `push` or `finish`,
-    /// with no row after it, and nothing hangs.
+    /// definite) fails the same way on its thread: the error comes out of `push`, `take_rows` or
+    /// `finish`, with no row before it, and nothing hangs.
     #[test]
     fn the_threads_error_is_the_callers_error() {
         let (estimates, events) = filter_output();
@@ -354,10 +362,9 @@ mod tests {
         );
         let mut thread = SmootherThread::spawn(new()).expect("spawn");
         let mut there = Vec::new();
-        let got = events
-            .chunks(500)
-            .try_for_each(|chunk| thread.push(Vec::new(), chunk.to_vec()))
-            .and_then(|()| thread.take_rows(&mut there))
+        // The error reaches the caller from a later push or from finish, whichever comes
+        // first after the thread met it (the thread runs on its own).
+        let got = feed(&mut thread, &estimates, &events, 500, &mut there)
             .err()
             .map_or_else(|| thread.finish(&mut there), Err)
             .expect_err("the thread's error");
