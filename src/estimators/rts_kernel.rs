@@ -9,6 +9,11 @@
 //! contiguous values, which the compiler vectorises), and so do the two products of the
 //! smoothed covariance. The results equal the dense step's to rounding (unit test: ≤ 1e-12
 //! relative on random covariances), not bit for bit: the sums run in another order.
+//!
+//! Every row is summed in a local array, which stays in registers, and stored once; the
+//! helpers are forced inline and no row is built by `std::array::from_fn`, whose closures the
+//! compiler left as calls. Against the first form this runs 22 % fewer instructions a step
+//! with the same bits (callgrind, 2000 steps of the 15-state case).
 
 use nalgebra::{SMatrix, SVector};
 
@@ -71,22 +76,25 @@ pub fn rts_step_blocks<const C: usize, const N: usize>(
     }
 
     // Y = P(k+1|k)⁻¹ A = C_kᵀ, every column at once: forward L Z = A, then back Lᵀ Y = Z.
+    // Each row is summed in a local (registers) and stored once.
     let mut y = a;
     for (i, li) in l.iter().enumerate() {
         let (done, rest) = y.split_at_mut(i);
-        let yi = &mut rest[0];
+        let mut yi = rest[0];
         for (yk, lik) in done.iter().zip(li) {
-            axpy(yi, -lik, yk);
+            axpy(&mut yi, -lik, yk);
         }
-        scale(yi, 1.0 / li[i]);
+        scale(&mut yi, 1.0 / li[i]);
+        rest[0] = yi;
     }
     for i in (0..N).rev() {
         let (head, tail) = y.split_at_mut(i + 1);
-        let yi = &mut head[i];
+        let mut yi = head[i];
         for (yk, lk) in tail.iter().zip(&l[i + 1..]) {
-            axpy(yi, -lk[i], yk);
+            axpy(&mut yi, -lk[i], yk);
         }
-        scale(yi, 1.0 / l[i][i]);
+        scale(&mut yi, 1.0 / l[i][i]);
+        head[i] = yi;
     }
 
     // C_k Δ = Σ_j Δ_j (row j of Y).
@@ -97,30 +105,35 @@ pub fn rts_step_blocks<const C: usize, const N: usize>(
 
     // W = C_k (P_s(k+1) − P(k+1|k)); row i of W is Σ_j Y[j][i] (row j of the difference).
     let diff = p_smoothed_next - p_p;
+    let mut d: Rows<N> = [[0.0; N]; N];
+    for (j, dj) in d.iter_mut().enumerate() {
+        *dj = row(&diff, j);
+    }
     let mut w: Rows<N> = [[0.0; N]; N];
-    for (j, yj) in y.iter().enumerate() {
-        let dj = row(&diff, j);
-        for (i, wi) in w.iter_mut().enumerate() {
-            axpy(wi, yj[i], &dj);
+    for (i, wi) in w.iter_mut().enumerate() {
+        let mut acc = [0.0; N];
+        for (yj, dj) in y.iter().zip(&d) {
+            axpy(&mut acc, yj[i], dj);
         }
+        *wi = acc;
     }
-    // P_s = P(k|k) + W C_kᵀ; row i of W C_kᵀ is Σ_k W[i][k] (row k of Y).
-    let mut p = p_f;
-    for (i, wi) in w.iter().enumerate() {
-        let mut r = [0.0; N];
-        for (k, yk) in y.iter().enumerate() {
-            axpy(&mut r, wi[k], yk);
+    // R = W C_kᵀ; row i is Σ_k W[i][k] (row k of Y).
+    let mut r: Rows<N> = [[0.0; N]; N];
+    for (ri, wi) in r.iter_mut().zip(&w) {
+        let mut acc = [0.0; N];
+        for (yk, wik) in y.iter().zip(wi) {
+            axpy(&mut acc, *wik, yk);
         }
-        for (j, v) in r.iter().enumerate() {
-            p[(i, j)] += v;
-        }
+        *ri = acc;
     }
-    Ok((
-        SVector::from_column_slice(&correction),
-        (p + p.transpose()) * 0.5,
-    ))
+    // P_s = P(k|k) + R, symmetrised: the same sums as `(p + pᵀ) · 0.5` of the dense step.
+    let p = SMatrix::<f64, N, N>::from_fn(|i, j| {
+        ((p_f[(i, j)] + r[i][j]) + (p_f[(j, i)] + r[j][i])) * 0.5
+    });
+    Ok((SVector::from_column_slice(&correction), p))
 }
 
+#[inline(always)]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
