@@ -180,7 +180,16 @@ pub struct Receiver<T: Debug + ZeroCopySend + 'static> {
     /// The publisher of the last message taken, known to be the run's: most messages come
     /// from it, and need no look-up.
     last_ours: std::cell::Cell<Option<u128>>,
+    /// [`WAITS`] when the wake-ups were last consumed.
+    cleared_at: std::cell::Cell<u64>,
 }
+
+/// How many times a [`WaitSet`] of this process has returned. A wake-up left pending while a
+/// node polls without waiting costs nothing: the publishers skip their syscall while one is
+/// pending, and the next wait returns at once, after which the receivers consume it. So a
+/// receiver consumes its wake-ups only once after each wait, not on every pass (each consume
+/// is one or two `recvfrom` calls, five receivers a pass for a filter node).
+static WAITS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 /// Sleeps a node until one of its receivers has data (or a timeout): the receivers are
 /// attached with [`Receiver::attach`]. Polling with short sleeps instead would add the
@@ -203,13 +212,14 @@ impl WaitSet {
     /// Blocks until an attached receiver was notified or `timeout` passed (spurious wake-ups
     /// happen: the caller polls its receivers either way).
     pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
-        self.0
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, timeout)
-            .map(|_| ())
-            .map_err(|e| BusError::Receive {
-                service: "waitset".into(),
-                reason: format!("{e:?}"),
-            })
+        let waited = self
+            .0
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, timeout);
+        WAITS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        waited.map(|_| ()).map_err(|e| BusError::Receive {
+            service: "waitset".into(),
+            reason: format!("{e:?}"),
+        })
     }
 }
 
@@ -422,6 +432,7 @@ impl Bus {
             name,
             membership: self.membership.clone(),
             last_ours: std::cell::Cell::new(None),
+            cleared_at: std::cell::Cell::new(u64::MAX),
         })
     }
 
@@ -657,11 +668,15 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
             .map_err(|e| setup("waitset attachment", &self.name)(format!("{e:?}")))
     }
 
-    /// Consumes the pending wake-ups. Call it before draining the queue: a message sent after
-    /// that notifies again, so no wake-up is lost (and a readable listener left undrained
-    /// would turn the wait into a busy loop).
+    /// Consumes the pending wake-ups, if a [`WaitSet`] of this process has returned since
+    /// this receiver last did ([`WAITS`]). Call it before draining the queue: a message sent
+    /// after that notifies again, so no wake-up is lost, and a listener left readable makes
+    /// at most one wait return at once, not a busy loop.
     pub fn clear_wakeups(&self) {
-        let _ = self.data.try_wait(|_| {});
+        let waits = WAITS.load(std::sync::atomic::Ordering::Relaxed);
+        if self.cleared_at.replace(waits) != waits {
+            let _ = self.data.try_wait(|_| {});
+        }
     }
 
     /// The next message, if one is queued.
@@ -851,6 +866,61 @@ mod tests {
         );
         assert!(e.contains("subscriber `slow-consumer` took nothing"), "{e}");
         drop((tx, rx, producer, consumer));
+        remove_shm(&p);
+    }
+
+    /// A receiver consumes its wake-ups once after each wait: one that came during busy
+    /// passes stays pending (so its publisher skips the syscall of the next) and wakes the next
+    /// wait at once; once consumed, the wait after it sleeps its whole timeout (no spinning);
+    /// and a message sent then wakes it at once (nothing lost). "At once" is well inside a
+    /// 10 s timeout. No other test of this binary waits on a [`WaitSet`] ([`WAITS`] is per
+    /// process).
+    #[test]
+    fn wakeups_are_consumed_once_after_each_wait() {
+        let p = prefix("wake");
+        let producer = Bus::join(&p, "producer").unwrap();
+        let tx = producer.sender::<GyroSample>(Topic::Gyro, 16).unwrap();
+        let consumer = Bus::join(&p, "consumer").unwrap();
+        let rx = consumer.receiver::<GyroSample>(Topic::Gyro, 16).unwrap();
+        rx.wait_for_publishers(1, Duration::from_secs(10)).unwrap();
+        tx.wait_for_subscribers(1, Duration::from_secs(10)).unwrap();
+        let ws = WaitSet::new().unwrap();
+        let _guard = rx.attach(&ws).unwrap();
+        let sample = |seq| GyroSample {
+            seq,
+            interval_ns: 1,
+            ..GyroSample::default()
+        };
+        let (long, short) = (Duration::from_secs(10), Duration::from_millis(200));
+        let waited = |timeout| {
+            let started = Instant::now();
+            ws.wait(timeout).unwrap();
+            started.elapsed()
+        };
+        rx.clear_wakeups();
+        for seq in 0..3 {
+            // A busy pass takes a message that came after its clear; the next pass finds none.
+            tx.send(sample(seq)).unwrap();
+            assert_eq!(rx.try_receive().unwrap().map(|m| m.seq), Some(seq));
+            rx.clear_wakeups();
+            assert_eq!(rx.try_receive().unwrap(), None);
+            assert!(
+                waited(long) < long / 2,
+                "consumed without a wait in between"
+            );
+            rx.clear_wakeups();
+            assert!(
+                waited(short) >= short,
+                "the wait spins on a consumed wake-up"
+            );
+            rx.clear_wakeups();
+        }
+        tx.send(sample(3)).unwrap();
+        assert!(waited(long) < long / 2, "a wake-up was lost");
+        rx.clear_wakeups();
+        assert_eq!(rx.try_receive().unwrap().map(|m| m.seq), Some(3));
+        drop(_guard);
+        drop((ws, tx, rx, producer, consumer));
         remove_shm(&p);
     }
 
