@@ -14,7 +14,7 @@ use std::io::{self, Write};
 use crate::attitude::to_wire;
 use crate::formats::float_text::write_sci;
 use crate::offline::{ProductRow, Source};
-use crate::time::calendar::{TaiNs, format_tai};
+use crate::time::calendar::{TaiNs, format_tai, write_tai};
 
 /// Rows per segment at most: one hour of 10 Hz data (a segment is buffered until written).
 pub const SEGMENT_ROWS: usize = 36_000;
@@ -151,8 +151,7 @@ impl<W: Write> AemWriter<W> {
         writeln!(out, "DATA_START")?;
         let rows = std::mem::take(&mut self.rows);
         for (t, [x, y, z, w]) in &rows {
-            let e = format_tai(TaiNs(self.header.epoch.0 + t));
-            write!(self.out, "{e}")?;
+            write_tai(&mut self.out, TaiNs(self.header.epoch.0 + t))?;
             for v in [x, y, z, w] {
                 self.out.write_all(b" ")?;
                 write_sci(&mut self.out, *v)?;

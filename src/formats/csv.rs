@@ -289,6 +289,11 @@ fn quat(out: &mut impl Write, q: &Quat) -> io::Result<()> {
     fields(out, &to_wire(q))
 }
 
+/// An integer as `Display` writes it, without `core::fmt` (two a product row).
+fn write_int(out: &mut impl Write, v: impl itoa::Integer) -> io::Result<()> {
+    out.write_all(itoa::Buffer::new().format(v).as_bytes())
+}
+
 /// `,a,b,…` as [`vec3`] writes them.
 fn fields(out: &mut impl Write, values: &[f64]) -> io::Result<()> {
     for &x in values {
@@ -504,13 +509,14 @@ impl CsvRecord for ProductRow {
     fn write_fields(&self, out: &mut impl Write) -> io::Result<()> {
         let e = &self.estimate;
         let c = &e.calibration;
-        write!(out, "{}", e.time.ns())?;
+        write_int(out, e.time.ns())?;
         quat(out, &e.attitude)?;
         vec3(out, &e.attitude_sigma)?;
         vec3(out, &c.bias)?;
         vec3(out, &c.scale_factor)?;
         fields(out, &c.misalignment)?;
-        write!(out, ",{},{}", self.source, e.flags)
+        write!(out, ",{},", self.source)?;
+        write_int(out, e.flags)
     }
 
     fn parse_fields(f: &[&str]) -> Result<Self, FieldError> {

@@ -315,6 +315,49 @@ pub fn format_seconds(ns: i64) -> String {
 /// The TAI calendar form `YYYY-MM-DDTHH:MM:SS.fffffffff` of an instant (what AEM data lines and
 /// the product's epoch header carry).
 pub fn format_tai(t: TaiNs) -> String {
+    match tai_text(t) {
+        Some(b) => b.iter().map(|&c| char::from(c)).collect(),
+        None => format_tai_slow(t),
+    }
+}
+
+/// [`format_tai`] written to `out` without an allocation (the AEM writes one a row).
+pub fn write_tai(out: &mut impl std::io::Write, t: TaiNs) -> std::io::Result<()> {
+    match tai_text(t) {
+        Some(b) => out.write_all(&b),
+        None => out.write_all(format_tai_slow(t).as_bytes()),
+    }
+}
+
+/// The text of [`format_tai`] for the years 0 to 9999, whose fields have fixed widths (every
+/// `i64` count of nanoseconds falls in 1677 to 2262; the rest is a guard).
+fn tai_text(t: TaiNs) -> Option<[u8; 29]> {
+    let days = t.0.div_euclid(NS_PER_DAY);
+    let of_day = t.0.rem_euclid(NS_PER_DAY);
+    let (y, mo, d) = civil_from_days(days);
+    if !(0..=9999).contains(&y) {
+        return None;
+    }
+    let s = of_day / NS_PER_S;
+    let mut b = *b"0000-00-00T00:00:00.000000000";
+    let mut put = |at: usize, width: usize, mut v: i64| {
+        for c in b[at..at + width].iter_mut().rev() {
+            *c = b'0' + (v % 10) as u8;
+            v /= 10;
+        }
+    };
+    put(0, 4, y);
+    put(5, 2, mo);
+    put(8, 2, d);
+    put(11, 2, s / 3600);
+    put(14, 2, s / 60 % 60);
+    put(17, 2, s % 60);
+    put(20, 9, of_day % NS_PER_S);
+    Some(b)
+}
+
+/// [`format_tai`] through `core::fmt`: any year, and the reference of [`tai_text`]'s test.
+fn format_tai_slow(t: TaiNs) -> String {
     let days = t.0.div_euclid(NS_PER_DAY);
     let of_day = t.0.rem_euclid(NS_PER_DAY);
     let (y, mo, d) = civil_from_days(days);
@@ -349,6 +392,30 @@ pub fn epoch_label(t: TaiNs) -> String {
 
 #[cfg(test)]
 mod tests {
+    /// The fixed-width text equals `core::fmt`'s, byte for byte, over random instants of the
+    /// whole `i64` range of nanoseconds (the years 1677 to 2262, all inside the fixed widths),
+    /// its ends and the instants around the epoch.
+    #[test]
+    fn the_fixed_width_text_equals_core_fmt() {
+        let mut x: u64 = 20261217;
+        let mut next = || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            x as i64
+        };
+        let mut instants = vec![i64::MIN, i64::MAX, 0, -1, 1, -NS_PER_DAY, NS_PER_DAY - 1];
+        instants.extend((0..200_000).map(|_| next()));
+        for t in instants {
+            let t = TaiNs(t);
+            assert!(tai_text(t).is_some(), "{}", t.0);
+            assert_eq!(format_tai(t), format_tai_slow(t), "{}", t.0);
+            let mut v = Vec::new();
+            write_tai(&mut v, t).expect("write to a Vec");
+            assert_eq!(v, format_tai_slow(t).into_bytes(), "{}", t.0);
+        }
+    }
+
     use super::*;
 
     #[test]
