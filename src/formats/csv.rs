@@ -289,7 +289,7 @@ fn quat(out: &mut impl Write, q: &Quat) -> io::Result<()> {
     fields(out, &to_wire(q))
 }
 
-/// An integer as `Display` writes it, without `core::fmt` (two a product row).
+/// An integer as `Display` writes it, without `core::fmt` (two per product row).
 fn write_int(out: &mut impl Write, v: impl itoa::Integer) -> io::Result<()> {
     out.write_all(itoa::Buffer::new().format(v).as_bytes())
 }

@@ -392,6 +392,8 @@ pub fn epoch_label(t: TaiNs) -> String {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     /// The fixed-width text equals `core::fmt`'s, byte for byte, over random instants of the
     /// whole `i64` range of nanoseconds (the years 1677 to 2262, all inside the fixed widths),
     /// its ends and the instants around the epoch.
@@ -415,8 +417,6 @@ mod tests {
             assert_eq!(v, format_tai_slow(t).into_bytes(), "{}", t.0);
         }
     }
-
-    use super::*;
 
     #[test]
     fn calendar_round_trips() {
