@@ -233,16 +233,36 @@ impl SmootherThread {
     /// Both streams have ended: waits for every row still held, smoothed with all the data,
     /// and appends them to `out`.
     pub fn finish(mut self, out: &mut Vec<RatedEstimate>) -> Result<(), EstimateError> {
+        self.end()?;
+        while self.wait_rows(out)? {}
+        Ok(())
+    }
+
+    /// Both streams have ended: the batch still gathered goes over, and the thread smooths
+    /// what it holds with all the data. Its rows then come from [`Self::wait_rows`], a block
+    /// at a time, so that a caller can write each while the next is smoothed.
+    pub fn end(&mut self) -> Result<(), EstimateError> {
         self.hand_over()?;
         if let Some(batches) = self.batches.take() {
-            // A send can fail only if the thread stopped; the receive below says why.
+            // A send can fail only if the thread stopped; `wait_rows` says why.
             let _ = batches.send(Batch::End);
         }
-        for rows in self.rows.iter() {
-            out.extend(rows?);
-        }
-        self.resume_panic();
         Ok(())
+    }
+
+    /// Waits for the next rows the thread makes final and appends them to `out`. False once
+    /// every row has come (after [`Self::end`]; before it, the thread waits for more input).
+    pub fn wait_rows(&mut self, out: &mut Vec<RatedEstimate>) -> Result<bool, EstimateError> {
+        match self.rows.recv() {
+            Ok(rows) => {
+                out.extend(rows?);
+                Ok(true)
+            }
+            Err(std::sync::mpsc::RecvError) => {
+                self.resume_panic();
+                Ok(false)
+            }
+        }
     }
 
     /// Joins the thread, which has stopped or is stopping, and resumes its panic here if it
@@ -337,6 +357,29 @@ mod tests {
                 "batches of {batch} events: rows that differ"
             );
         }
+    }
+
+    /// After `end`, the rows come a block at a time from `wait_rows` (the offline run writes
+    /// each while the next is smoothed): the same rows as `finish` gives, in more than one
+    /// block, and `wait_rows` says when there are no more.
+    #[test]
+    fn rows_after_the_end_come_block_by_block() {
+        let (estimates, events) = filter_output();
+        let new = || DefinitiveSmoother::new(15, FilterTuning::default(), 60.0, 25.0);
+        let mut here = Vec::new();
+        let mut inline = new();
+        inline.push(&estimates, &events, &mut here).expect("push");
+        inline.finish(&mut here).expect("finish");
+        let mut thread = SmootherThread::spawn(new()).expect("spawn");
+        thread.push(estimates, events).expect("push");
+        thread.end().expect("end");
+        let (mut there, mut blocks) = (Vec::new(), 0);
+        while thread.wait_rows(&mut there).expect("rows") {
+            blocks += 1;
+        }
+        assert!(blocks >= 2, "{blocks} blocks");
+        assert!(there == here, "{} rows against {}", there.len(), here.len());
+        assert!(!thread.wait_rows(&mut there).expect("rows"), "no more rows");
     }
 
     /// A smoother that fails (an initial calibration sigma of NaN: no covariance is positive

@@ -22,7 +22,9 @@
 //! - [`run_outputs`]: files written as `*.partial` and renamed into place when the run
 //!   completed; a failed run's `summary.json.partial`.
 //! - [`run_summary`]: `summary.json` accumulated row by row as the product is written.
-//! - [`one_process`]: all of the above composed in stream order, with the run summary.
+//! - [`one_process`]: all of the above composed in stream order.
+//! - [`offline_run`]: `run --offline`: the product written as the smoother releases it, and
+//!   the run summary.
 //! - [`latency`]: gyro → product latency from the nodes' wall-clock logs.
 //! - [`supervision`]: the launcher's reading of the nodes' health reports: which node is
 //!   stalled, since when, why.
@@ -35,6 +37,7 @@ pub mod filter_stream;
 pub mod gap_detector;
 pub mod latency;
 pub mod message_conversions;
+pub mod offline_run;
 pub mod one_process;
 pub mod product_assembly;
 pub mod product_files;

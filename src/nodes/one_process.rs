@@ -3,12 +3,11 @@
 //! The replays' messages go through the same wire conversion and validation as on the bus, the
 //! filter node's merge waits for the same star watermark, and the product is written by the same
 //! writer, so `padstream run --offline` is the reference the streamed run must equal byte for
-//! byte. Until the splice nodes land, the product is the EKF stream.
+//! byte. [`crate::nodes::offline_run`] writes what this computes.
 
 use std::path::{Path, PathBuf};
 
 use padstream_messages::wire;
-use serde_json::json;
 
 use crate::estimators::tuning::{Tuning, TuningError, TuningKeys};
 use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
@@ -17,19 +16,16 @@ use crate::formats::recording::Recording;
 use crate::formats::sensor_input::gyro_epoch;
 use crate::formats::telemetry_dir::{ReadError, WriteError, read_telemetry_files};
 use crate::formats::validation::{FilesOwned, InputOptions, InputReport};
-use crate::launch::{Launch, NodeKind, ProductConfig, Source};
+use crate::launch::{Launch, ProductConfig, Source};
 use crate::nodes::definitive::{DefinitiveSmoother, SmootherThread};
-use crate::nodes::filter_intake::FilterIntake;
 use crate::nodes::filter_node::{Counters, FilterNode};
 use crate::nodes::gap_detector::GapDetector;
 use crate::nodes::message_conversions::splice_to_chunks;
 use crate::nodes::message_conversions::{
-    estimate_to_wire, gyro_from_wire, gyro_to_wire, star_from_wire, star_to_wire,
+    gyro_from_wire, gyro_to_wire, star_from_wire, star_to_wire,
 };
 use crate::nodes::product_assembly::{GapSummary, ProductAssembler, SegmentBuilder};
-use crate::nodes::product_files::ProductFiles;
 use crate::nodes::quicklook::Quicklook;
-use crate::nodes::run_summary::{GapBounds, SourceFacts, SummaryBuilder, filter_report};
 use crate::nodes::splice_engine::{Served, SpliceEngine};
 use crate::offline::GapSettings;
 use crate::offline::{DetectedGap, SpliceSettings};
@@ -277,16 +273,6 @@ pub struct Filtered {
 /// works on while the filter goes on.
 const OFFLINE_BATCH: usize = 4096;
 
-fn filter<const C: usize>(
-    gyro: &[wire::GyroSample],
-    stars: &[wire::StarFrame],
-    tuning: FilterTuning,
-    product: &ProductConfig,
-) -> Result<Filtered, RunError> {
-    let (estimates, counters, smoother) = filter_smoothing::<C>(gyro, stars, tuning, product)?;
-    finish_filtered(estimates, counters, smoother)
-}
-
 /// The filter over the whole of both streams, its definitive smoother still at work on its
 /// own thread (the streamed filter node runs it the same way), so that the caller can go on
 /// meanwhile; [`finish_filtered`] collects its rows.
@@ -363,6 +349,34 @@ pub fn stream_offline<const P: usize>(
     retention_s: f64,
     product: &ProductConfig,
 ) -> Result<Streamed, RunError> {
+    let (estimates, counters, smoother, gap_events, served) =
+        stream_pending::<P>(gyro, stars, tuning, gaps, splice, retention_s, product)?;
+    Ok(Streamed {
+        filtered: finish_filtered(estimates, counters, smoother)?,
+        gap_events,
+        served,
+    })
+}
+
+/// What [`stream_offline`] computes, its definitive smoother still at work.
+type StreamPending = (
+    Vec<Estimate>,
+    Counters,
+    SmootherThread,
+    Vec<wire::GapEvent>,
+    Vec<Served>,
+);
+
+#[allow(clippy::too_many_arguments)]
+fn stream_pending<const P: usize>(
+    gyro: &[wire::GyroSample],
+    stars: &[wire::StarFrame],
+    tuning: FilterTuning,
+    gaps: GapSettings,
+    splice: SpliceSettings,
+    retention_s: f64,
+    product: &ProductConfig,
+) -> Result<StreamPending, RunError> {
     let (estimates, counters, smoother) = filter_smoothing::<P>(gyro, stars, tuning, product)?;
     let mut detector = GapDetector::new(gaps);
     let mut engine = SpliceEngine::<P>::new(tuning, splice, retention_s);
@@ -398,11 +412,7 @@ pub fn stream_offline<const P: usize>(
     request(&mut engine, &fresh);
     gap_events.append(&mut fresh);
     engine.poll(&mut served)?;
-    Ok(Streamed {
-        filtered: finish_filtered(estimates, counters, smoother)?,
-        gap_events,
-        served,
-    })
+    Ok((estimates, counters, smoother, gap_events, served))
 }
 
 /// The gap a closed or abandoned [`wire::GapEvent`] describes.
@@ -414,108 +424,85 @@ pub fn gap_of(e: &wire::GapEvent) -> DetectedGap {
     }
 }
 
-/// The definitive rows of a run that does not splice: the smoother's.
-pub fn smoothed_rows(smoothed: &[Estimate]) -> Vec<ProductRow> {
-    smoothed
-        .iter()
-        .map(|e| ProductRow {
-            estimate: *e,
-            source: RowSource::Smoothed,
-        })
-        .collect()
+/// A run's computation in one process with its definitive smoother still at work on its
+/// own thread: the offline run ([`crate::nodes::offline_run`]) writes the product a block at
+/// a time as the smoother releases it, and [`product_rows`] collects it whole.
+#[derive(Debug)]
+pub struct Pending {
+    /// The filter's estimates, one per gyro epoch.
+    pub estimates: Vec<Estimate>,
+    /// The filter node's counters.
+    pub counters: Counters,
+    /// The definitive smoother, every batch of the filter's output handed over.
+    pub smoother: SmootherThread,
+    /// The definitive product's assembler, every gap event and splice of the run given (none
+    /// when the run does not splice), releasing rows as they come: the smoother's rows go in
+    /// with [`ProductAssembler::on_estimate`] in the order they come out.
+    pub assembler: ProductAssembler,
 }
 
-/// Commits a completed run in `out` ([`crate::nodes::run_outputs::commit`]): its `*.partial`
-/// product files renamed into place, then `summary.json` (`"complete": true`), accumulated
-/// over the rows by [`SummaryBuilder`] exactly as the product node does while it writes: the
-/// run, its inputs, the product rows by source, the nodes' counters (`nodes`, by node name),
-/// every gap (`gaps`: cause, start, end, method, consistency, rows, latencies, and with truth
-/// the gap-only metrics of the EKF and of the product) and, when the source has truth, the
-/// metrics over the whole run and over the starless samples.
-#[allow(clippy::too_many_arguments)]
-pub fn write_summary(
-    out: &Path,
-    launch: &Launch,
-    tuning: &Tuning,
+/// What the pipeline (filter of `states` states, and with `splices` the gap detector and
+/// batch node) makes of `data`, computed in one process by the nodes' logic in stream order,
+/// the definitive smoother still at work; the streamed pipeline writes the same, byte for byte.
+pub fn pending_rows(
     data: &SimData,
-    ekf: &[Estimate],
-    quicklook: &[ProductRow],
-    rows: &[ProductRow],
-    gaps: &[GapSummary],
-    counts: &RunCounts,
-) -> Result<PathBuf, RunError> {
-    let mut builder = SummaryBuilder::new(SourceFacts::of(data, counts.inputs.clone()));
-    let ns = |s: f64| crate::time::MissionTime((s * 1e9).round() as i64);
-    let bounds: Vec<GapBounds> = gaps
-        .iter()
-        .map(|g| (g.id, ns(g.start_s), Some(ns(g.end_s))))
-        .collect();
-    // The filter's estimate of each row's epoch (one per gyro epoch, like the rows).
-    let mut k = 0;
-    for row in rows {
-        while k + 1 < ekf.len() && ekf[k].time < row.estimate.time {
-            k += 1;
-        }
-        let e = ekf.get(k).filter(|e| e.time == row.estimate.time);
-        builder.on_row(row, e.unwrap_or(&row.estimate), &bounds);
-    }
-    let mut quick = builder.sibling();
-    for row in quicklook {
-        quick.on_row(row, &row.estimate, &[]);
-    }
-    // The filter's stream through the product node's checks: the same accounting.
-    let mut intake = FilterIntake::new(builder.epochs());
-    let mut settled = Vec::new();
-    for (seq, e) in ekf.iter().enumerate() {
-        let m = estimate_to_wire(e, seq as u64, 0, &nalgebra::Vector3::zeros());
-        // The filter's own rows are valid; a reject would be counted in the summary.
-        let _ = intake.on_message(&m, &mut settled);
-    }
-    intake.on_end(&mut settled);
-    let mut summary = builder.finish(
-        launch,
-        tuning,
-        gaps,
-        counts.nodes.clone(),
-        counts.supervision.clone(),
-        &quick,
-    );
-    if let Some((name, _)) = launch.primary_filter() {
-        summary["filters"] = json!({ name.as_str(): filter_report(&quick, &intake, "ekf", true) });
-        summary["primary"] = name.as_str().into();
-    }
-    crate::nodes::run_outputs::commit(out, &summary).map_err(|e| match e {
-        crate::nodes::run_outputs::OutputError::Io { path, source } => {
-            RunError::Summary { path, source }
-        }
-    })
-}
-
-/// What a run counted: per node (`received`, `rejected`, `dropped`, `published`), and per
-/// telemetry file read (records, rejections and the first reasons).
-#[derive(Debug, Clone, Default)]
-pub struct RunCounts {
-    /// Node name → counters.
-    pub nodes: serde_json::Value,
-    /// What reading each telemetry file found (none for a simulated source).
-    pub inputs: Vec<InputReport>,
-    /// How a launched run was supervised: attempts, restarts, optional nodes lost (null for
-    /// an offline run).
-    pub supervision: serde_json::Value,
-}
-
-/// The filter's estimates of a run's telemetry, as the ekf node computes them.
-pub fn run_filter(
-    launch: &Launch,
-    data: &SimData,
+    states: u8,
+    splices: bool,
+    c: &crate::launch::SpliceConfig,
     tuning: FilterTuning,
-) -> Result<Filtered, RunError> {
+    product: &ProductConfig,
+) -> Result<Pending, RunError> {
     let gyro: Vec<wire::GyroSample> = data.gyro.iter().map(gyro_to_wire).collect();
     let stars: Vec<wire::StarFrame> = data.stars.iter().map(star_to_wire).collect();
-    Ok(if launch.states == 6 {
-        filter::<C6>(&gyro, &stars, tuning, &launch.product)?
+    if states == 6 {
+        pending_of::<C6>(&gyro, &stars, splices, c, tuning, product)
     } else {
-        filter::<C15>(&gyro, &stars, tuning, &launch.product)?
+        pending_of::<C15>(&gyro, &stars, splices, c, tuning, product)
+    }
+}
+
+fn pending_of<const P: usize>(
+    gyro: &[wire::GyroSample],
+    stars: &[wire::StarFrame],
+    splices: bool,
+    c: &crate::launch::SpliceConfig,
+    tuning: FilterTuning,
+    product: &ProductConfig,
+) -> Result<Pending, RunError> {
+    let mut assembler =
+        ProductAssembler::new(c.splice.post_margin_s + c.timeout_s, RowSource::Smoothed);
+    if !splices {
+        let (estimates, counters, smoother) = filter_smoothing::<P>(gyro, stars, tuning, product)?;
+        assembler.on_release_all();
+        return Ok(Pending {
+            estimates,
+            counters,
+            smoother,
+            assembler,
+        });
+    }
+    let (g, sp, r) = (c.gaps, c.splice, c.retention_s);
+    let (estimates, counters, smoother, gap_events, served) =
+        stream_pending::<P>(gyro, stars, tuning, g, sp, r, product)?;
+    for e in &gap_events {
+        assembler.on_gap_event(e);
+    }
+    for sv in &served {
+        let mut segment = SegmentBuilder::default();
+        for chunk in splice_to_chunks(sv.request_id, sv.gap_id, &sv.splice, c.splice.method) {
+            if let Ok(Some(o)) = segment.push(&chunk) {
+                assembler.on_outcome(o);
+            }
+        }
+    }
+    // Every gap and splice is known: rows may leave as soon as they are smoothed (a gap
+    // without a splice holds the rows after its start until the end, where it times out).
+    assembler.on_release_all();
+    Ok(Pending {
+        estimates,
+        counters,
+        smoother,
+        assembler,
     })
 }
 
@@ -535,19 +522,8 @@ pub struct RunProducts {
     pub gaps: Vec<GapSummary>,
 }
 
-/// The product rows and gap summaries of a splicing run, computed in one process by the
-/// nodes' logic in stream order.
-pub fn spliced_rows(
-    launch: &Launch,
-    data: &SimData,
-    tuning: FilterTuning,
-) -> Result<RunProducts, RunError> {
-    product_rows(data, launch.states, &launch.splice, tuning, &launch.product)
-}
-
-/// What the splicing pipeline (filter of `states` states, gap detector, batch node, product)
-/// makes of `data`, computed in one process by the nodes' logic in stream order; the streamed
-/// pipeline writes the same, byte for byte.
+/// The product rows and gap summaries of a splicing pipeline ([`pending_rows`]), the
+/// definitive smoother's rows collected whole.
 pub fn product_rows(
     data: &SimData,
     states: u8,
@@ -555,37 +531,24 @@ pub fn product_rows(
     tuning: FilterTuning,
     product: &ProductConfig,
 ) -> Result<RunProducts, RunError> {
-    let gyro: Vec<wire::GyroSample> = data.gyro.iter().map(gyro_to_wire).collect();
-    let stars: Vec<wire::StarFrame> = data.stars.iter().map(star_to_wire).collect();
-    let (g, sp, r) = (c.gaps, c.splice, c.retention_s);
-    let run = if states == 6 {
-        stream_offline::<C6>(&gyro, &stars, tuning, g, sp, r, product)?
-    } else {
-        stream_offline::<C15>(&gyro, &stars, tuning, g, sp, r, product)?
-    };
-    let mut assembler =
-        ProductAssembler::new(c.splice.post_margin_s + c.timeout_s, RowSource::Smoothed);
-    for e in &run.gap_events {
-        assembler.on_gap_event(e);
-    }
-    for sv in &run.served {
-        let mut segment = SegmentBuilder::default();
-        for chunk in splice_to_chunks(sv.request_id, sv.gap_id, &sv.splice, c.splice.method) {
-            if let Ok(Some(o)) = segment.push(&chunk) {
-                assembler.on_outcome(o);
-            }
-        }
-    }
-    for e in &run.filtered.smoothed {
+    let Pending {
+        estimates,
+        counters,
+        smoother,
+        mut assembler,
+    } = pending_rows(data, states, true, c, tuning, product)?;
+    let mut smoothed = Vec::with_capacity(estimates.len());
+    smoother.finish(&mut smoothed)?;
+    for (e, _) in &smoothed {
         assembler.on_estimate(*e);
     }
     assembler.finish();
-    let mut rows = Vec::with_capacity(run.filtered.smoothed.len());
+    let mut rows = Vec::with_capacity(smoothed.len());
     assembler.drain(&mut rows);
     Ok(RunProducts {
-        quicklook: quicklook_rows(&run.filtered.estimates, c),
-        estimates: run.filtered.estimates,
-        counters: run.filtered.counters,
+        quicklook: quicklook_rows(&estimates, c),
+        estimates,
+        counters,
         rows,
         gaps: assembler.summaries(),
     })
@@ -595,91 +558,4 @@ pub fn product_rows(
 pub fn quicklook_rows(estimates: &[Estimate], c: &crate::launch::SpliceConfig) -> Vec<ProductRow> {
     let mut q = Quicklook::new(c.gaps.threshold_ns);
     estimates.iter().map(|e| q.row(e)).collect()
-}
-
-/// Runs `launch` in one process, writing the product and the summary to `out` (default: the
-/// launch file's `out`).
-pub fn run_offline(launch: &Launch, out: Option<&Path>) -> Result<RunOutput, RunError> {
-    let filters = launch.filters();
-    if let Some((name, _)) = filters.iter().find(|(_, n)| n.kind != NodeKind::Ekf) {
-        return Err(RunError::NotOffline(format!(
-            "filter `{name}` is an external program: it runs only in `padstream launch`"
-        )));
-    }
-    if filters.len() > 1 {
-        return Err(RunError::NotOffline(format!(
-            "{} filters side by side run only in `padstream launch`",
-            filters.len()
-        )));
-    }
-    let out = out.map_or_else(|| launch.out.clone(), Path::to_path_buf);
-    let tuning = launch_tuning(launch)?;
-    let (data, epoch, inputs) = load_source_reported(launch)?;
-    let RunProducts {
-        estimates,
-        counters,
-        quicklook,
-        rows,
-        gaps,
-    } = if launch.splices() {
-        spliced_rows(launch, &data, tuning.values)?
-    } else {
-        let f = run_filter(launch, &data, tuning.values)?;
-        RunProducts {
-            quicklook: quicklook_rows(&f.estimates, &launch.splice),
-            rows: smoothed_rows(&f.smoothed),
-            estimates: f.estimates,
-            counters: f.counters,
-            gaps: Vec::new(),
-        }
-    };
-    let product = out.join(crate::nodes::run_outputs::PRODUCT_FILE);
-    // The quicklook and the definitive product are separate files: one is written on another
-    // thread while this one writes the other (formatting is most of the cost).
-    let (quick, written) = std::thread::scope(|s| {
-        let quick = s.spawn(|| -> Result<usize, WriteError> {
-            let mut files = ProductFiles::create_quicklook(&out, launch, &epoch)?;
-            files.push(&quicklook)?;
-            files.finish()
-        });
-        let written = (|| -> Result<usize, WriteError> {
-            let mut files = ProductFiles::create(&out, launch, &epoch)?;
-            files.push(&rows)?;
-            files.finish()
-        })();
-        (
-            quick
-                .join()
-                .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
-            written,
-        )
-    });
-    quick?;
-    let written = written?;
-    let nodes = json!({
-        "ekf": {
-            "received": counters.received,
-            "rejected": counters.rejected,
-            "dropped": counters.dropped,
-            "published": estimates.len(),
-            "unused_stars": counters.unused_stars,
-        }
-    });
-    let counts = RunCounts {
-        nodes,
-        inputs,
-        supervision: serde_json::Value::Null,
-    };
-    let summary_path = write_summary(
-        &out, launch, &tuning, &data, &estimates, &quicklook, &rows, &gaps, &counts,
-    )?;
-    Ok(RunOutput {
-        product,
-        summary: summary_path,
-        rows: written,
-        filter: Counters {
-            published: estimates.len() as u64,
-            ..counters
-        },
-    })
 }

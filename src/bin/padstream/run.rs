@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use padstream::launch::Launch;
-use padstream::nodes::one_process::run_offline;
+use padstream::nodes::offline_run::run_offline;
 use padstream::nodes::run_outputs::record_failure;
 
 /// Arguments of `padstream run`.
