@@ -20,7 +20,9 @@
 //! stored in nalgebra's [`UnitQuaternion`](nalgebra::UnitQuaternion), whose `A(q)` maps inertial
 //! to body coordinates.
 
-#![forbid(unsafe_code)]
+// One exception, allowed where it stands: the smoother's AVX2 variant is called only after the
+// CPU was seen to have AVX2 (`estimators::smoother`).
+#![deny(unsafe_code)]
 
 pub mod attitude;
 pub mod estimators;

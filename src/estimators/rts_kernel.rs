@@ -26,6 +26,8 @@ type Rows<const N: usize> = [[f64; N]; N];
 /// One backward step (as [`super::smoother::rts_step`]) with the filtered and predicted
 /// covariances in block form and the step's transition: returns the correction `C_k Δ_{k+1}`
 /// to add to `x̂(k|k)` and `P_s(k)`. `delta` is `x_s(k+1) ⊟ x̂(k+1|k)`; `N` must be `3 + C`.
+// Forced inline so that the smoother's AVX2 variant compiles it with AVX2 (one call site).
+#[inline(always)]
 pub fn rts_step_blocks<const C: usize, const N: usize>(
     filtered: &Covariance<C>,
     predicted: &Covariance<C>,

@@ -136,12 +136,50 @@ pub fn smooth_window<const C: usize, const N: usize>(
     smooth_core::<C, N>(initial, events, tuning, split).map(|(run, state)| (run.estimates, state))
 }
 
+/// What [`smooth_core`] returns: the run, and the forward filter's state at the split.
+type CoreRun<const C: usize> = (SmootherRun, Option<Ekf<C>>);
+
+/// The smoother compiled twice: for the target's baseline and, on x86-64, with AVX2, taken
+/// when the CPU has it. The backward step's rows of 15 values then go four at a time instead
+/// of two (a third fewer instructions a step). Only the instructions differ: Rust neither
+/// reassociates nor fuses floating-point operations, so both make the same bits (unit test
+/// below; the one-day product's md5 unchanged).
+#[allow(unsafe_code)]
 fn smooth_core<const C: usize, const N: usize>(
     initial: Option<Ekf<C>>,
     events: &[Event],
     tuning: FilterTuning,
     split: usize,
-) -> Result<(SmootherRun, Option<Ekf<C>>), EstimateError> {
+) -> Result<CoreRun<C>, EstimateError> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the one requirement of a `target_feature` function is that the CPU has the
+        // feature, checked just above.
+        return unsafe { smooth_core_avx2::<C, N>(initial, events, tuning, split) };
+    }
+    smooth_core_body::<C, N>(initial, events, tuning, split)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn smooth_core_avx2<const C: usize, const N: usize>(
+    initial: Option<Ekf<C>>,
+    events: &[Event],
+    tuning: FilterTuning,
+    split: usize,
+) -> Result<CoreRun<C>, EstimateError> {
+    smooth_core_body::<C, N>(initial, events, tuning, split)
+}
+
+/// The smoother itself, forced inline into both of [`smooth_core`]'s variants so that each is
+/// compiled with its own instruction set.
+#[inline(always)]
+fn smooth_core_body<const C: usize, const N: usize>(
+    initial: Option<Ekf<C>>,
+    events: &[Event],
+    tuning: FilterTuning,
+    split: usize,
+) -> Result<CoreRun<C>, EstimateError> {
     assert_eq!(N, 3 + C, "smooth::<C, N> needs N = 3 + C");
     // Forward pass: keep a checkpoint after every update.
     let mut checkpoints: Vec<Checkpoint<C>> = Vec::new();
@@ -288,6 +326,60 @@ fn smooth_core<const C: usize, const N: usize>(
 mod tests {
     use super::*;
     use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+
+    /// The AVX2 variant makes the baseline's bits: the 15-state smoother over a simulated
+    /// orbit with slews, the split in the middle (the state handed to the next window too).
+    /// This machine kind has AVX2; one without it cannot compare the two, and says so.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    #[allow(unsafe_code)]
+    fn the_avx2_variant_makes_the_same_bits() {
+        use crate::estimators::C15;
+        assert!(
+            std::arch::is_x86_feature_detected!("avx2"),
+            "this CPU has no AVX2: the variant cannot be compared (the baseline runs)"
+        );
+        let mut sc = crate::scenario::Scenario::from_file(std::path::Path::new(
+            "launch/scenarios/nominal.toml",
+        ))
+        .unwrap();
+        sc.duration = 600.0;
+        let d = crate::sim::Simulation::new(sc.sim_config().unwrap()).collect_all();
+        let events = crate::estimators::events::merge(&d.gyro, &d.stars)
+            .unwrap()
+            .0;
+        let tuning = FilterTuning {
+            noise: sc.gyro.noise,
+            ..FilterTuning::default()
+        };
+        let split = events.len() / 2;
+        let (base, base_state) = smooth_core_body::<C15, 15>(None, &events, tuning, split).unwrap();
+        // SAFETY: AVX2 was seen above.
+        let (wide, wide_state) =
+            unsafe { smooth_core_avx2::<C15, 15>(None, &events, tuning, split) }.unwrap();
+        assert!(base.estimates.len() > 5000, "{}", base.estimates.len());
+        let bits = |e: &[Estimate]| -> Vec<u64> {
+            e.iter()
+                .flat_map(|e| {
+                    let q = e.attitude.quaternion().coords;
+                    let s = e.attitude_sigma;
+                    [q.x, q.y, q.z, q.w, s.x, s.y, s.z]
+                        .into_iter()
+                        .chain(e.calibration_sigma)
+                })
+                .map(f64::to_bits)
+                .collect()
+        };
+        assert_eq!(bits(&base.estimates), bits(&wide.estimates));
+        assert_eq!(base.estimates, wide.estimates);
+        let dense = |f: &Ekf<C15>| -> Vec<u64> {
+            let p: SMatrix<f64, 15, 15> = f.covariance().to_dense();
+            p.iter().map(|v| v.to_bits()).collect()
+        };
+        let (b, w) = (base_state.unwrap(), wide_state.unwrap());
+        assert_eq!(dense(&b), dense(&w));
+        assert_eq!(b.attitude(), w.attitude());
+    }
 
     #[test]
     fn storage_sizes_stay_as_documented() {
