@@ -20,8 +20,8 @@
 //! stored in nalgebra's [`UnitQuaternion`](nalgebra::UnitQuaternion), whose `A(q)` maps inertial
 //! to body coordinates.
 
-// One exception, allowed where it stands: the smoother's AVX2 variant is called only after the
-// CPU was seen to have AVX2 (`estimators::smoother`).
+// One exception, allowed where it stands: the estimators' AVX2 variants are called only after
+// the CPU was seen to have AVX2 (`estimators::wide`).
 #![deny(unsafe_code)]
 
 pub mod attitude;

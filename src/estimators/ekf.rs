@@ -136,6 +136,14 @@ impl<const C: usize> Ekf<C> {
     /// Propagates over `dt` seconds with the measured rate `rate` (rad/s), ending at `end`.
     /// The attitude moves by `rotq(ω̂ Δt)`; the covariance by `Φ P Φᵀ + Qd`.
     pub fn propagate(&mut self, rate: &Vector3<f64>, dt: f64, end: MissionTime) -> Propagation<C> {
+        super::wide::run(
+            #[inline(always)]
+            || self.propagate_body(rate, dt, end),
+        )
+    }
+
+    #[inline(always)]
+    fn propagate_body(&mut self, rate: &Vector3<f64>, dt: f64, end: MissionTime) -> Propagation<C> {
         let (u, w) = corrected_rate(&self.calibration, rate);
         let t = transition(&self.calibration, &u, &w, dt);
         let q = process_noise::<C>(&self.tuning, dt);
@@ -151,6 +159,14 @@ impl<const C: usize> Ekf<C> {
     /// Applies a star measurement (eqs. 2.39–2.44): `H = [I3 0]`, `R = diag(σ²)`, Kalman gain,
     /// Joseph-form covariance update, then the reset of attitude and calibration.
     pub fn update(&mut self, star: &StarMeasurement) -> Result<Innovation, EstimateError> {
+        super::wide::run(
+            #[inline(always)]
+            || self.update_body(star),
+        )
+    }
+
+    #[inline(always)]
+    fn update_body(&mut self, star: &StarMeasurement) -> Result<Innovation, EstimateError> {
         let z = small_angle_error(&self.attitude, &star.attitude);
         let r = Matrix3::from_diagonal(&star.sigma_rad.component_mul(&star.sigma_rad));
         let p = &self.covariance;

@@ -14,6 +14,7 @@ pub mod model;
 pub mod rts_kernel;
 pub mod smoother;
 pub mod tuning;
+pub mod wide;
 pub mod windowed;
 
 use nalgebra::Vector3;

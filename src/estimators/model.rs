@@ -90,6 +90,7 @@ fn rodrigues_coefficients(a: f64) -> (f64, f64, f64) {
 
 /// Φ over an interval of `dt` seconds at constant `u` and `ω̂` — exactly `expm(F Δt)` of the
 /// error dynamics `d(δθ)/dt = −[ω̂×] δθ − (I − M̂) Δb − diag(u) Δk − L(u) Δm`.
+#[inline(always)]
 pub fn transition<const C: usize>(
     c: &Calibration<C>,
     u: &Vector3<f64>,
@@ -172,6 +173,7 @@ impl<const C: usize> Covariance<C> {
     }
 
     /// `Φ P Φᵀ + Qd` using Φ's block structure (~4·3·C² instead of 2·(3 + C)³ products).
+    #[inline(always)]
     pub fn propagate(&self, t: &Transition<C>, q: &ProcessNoise<C>) -> Self {
         // [Φ11 Φ12] P: the attitude rows of Φ P.
         let x_aa = t.phi11 * self.paa + t.phi12 * self.pac.transpose();
@@ -194,6 +196,7 @@ impl<const C: usize> Covariance<C> {
     }
 
     /// The full (3 + C)² matrix, for tests and the smoother's algebra.
+    #[inline(always)]
     pub fn to_dense<const N: usize>(&self) -> SMatrix<f64, N, N> {
         assert_eq!(N, 3 + C, "dense size must be 3 + C");
         let mut m = SMatrix::<f64, N, N>::zeros();

@@ -139,39 +139,20 @@ pub fn smooth_window<const C: usize, const N: usize>(
 /// What [`smooth_core`] returns: the run, and the forward filter's state at the split.
 type CoreRun<const C: usize> = (SmootherRun, Option<Ekf<C>>);
 
-/// The smoother compiled twice: for the target's baseline and, on x86-64, with AVX2, taken
-/// when the CPU has it. The backward step's rows of 15 values then go four at a time instead
-/// of two (a third fewer instructions a step). Only the instructions differ: Rust neither
-/// reassociates nor fuses floating-point operations, so both make the same bits (unit test
-/// below; the one-day product's md5 unchanged).
-#[allow(unsafe_code)]
+/// The smoother, its AVX2 variant where the CPU has it ([`super::wide`]).
 fn smooth_core<const C: usize, const N: usize>(
     initial: Option<Ekf<C>>,
     events: &[Event],
     tuning: FilterTuning,
     split: usize,
 ) -> Result<CoreRun<C>, EstimateError> {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the one requirement of a `target_feature` function is that the CPU has the
-        // feature, checked just above.
-        return unsafe { smooth_core_avx2::<C, N>(initial, events, tuning, split) };
-    }
-    smooth_core_body::<C, N>(initial, events, tuning, split)
+    super::wide::run(
+        #[inline(always)]
+        || smooth_core_body::<C, N>(initial, events, tuning, split),
+    )
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn smooth_core_avx2<const C: usize, const N: usize>(
-    initial: Option<Ekf<C>>,
-    events: &[Event],
-    tuning: FilterTuning,
-    split: usize,
-) -> Result<CoreRun<C>, EstimateError> {
-    smooth_core_body::<C, N>(initial, events, tuning, split)
-}
-
-/// The smoother itself, forced inline into both of [`smooth_core`]'s variants so that each is
+/// The smoother itself, forced inline into both variants of [`smooth_core`] so that each is
 /// compiled with its own instruction set.
 #[inline(always)]
 fn smooth_core_body<const C: usize, const N: usize>(
@@ -228,7 +209,16 @@ fn smooth_core_body<const C: usize, const N: usize>(
     }
 
     // Backward pass, one checkpoint interval at a time, last first.
-    let mut reversed: Vec<Estimate> = Vec::new();
+    let recorded = events
+        .iter()
+        .filter(|e| matches!(e, Event::Record { .. }))
+        .count();
+    let mut reversed: Vec<Estimate> = Vec::with_capacity(recorded);
+    // One interval's states, transitions and records, the buffers kept from one interval to
+    // the next (growing them afresh for each was a tenth of the smoother's instructions).
+    let mut states: Vec<State<C>> = Vec::new();
+    let mut steps: Vec<Transition<C>> = Vec::new();
+    let mut records: Vec<(usize, MissionTime, u32)> = Vec::new();
     let mut next: Option<Smoothed<C, N>> = None;
     let mut longest = 0;
     for j in (0..checkpoints.len()).rev() {
@@ -237,9 +227,10 @@ fn smooth_core_body<const C: usize, const N: usize>(
             .get(j + 1)
             .map_or(events.len(), |c| c.next_event - 1);
         let mut f = checkpoints[j].filter.clone();
-        let mut states = vec![State::of(&f)];
-        let mut steps: Vec<Transition<C>> = Vec::new();
-        let mut records: Vec<(usize, MissionTime, u32)> = Vec::new();
+        states.clear();
+        states.push(State::of(&f));
+        steps.clear();
+        records.clear();
         // The update that created this checkpoint flags the record at its epoch.
         let mut record_flags = if checkpoints[j].updated {
             flags::STAR_UPDATE
@@ -327,16 +318,16 @@ mod tests {
     use super::*;
     use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
-    /// The AVX2 variant makes the baseline's bits: the 15-state smoother over a simulated
-    /// orbit with slews, the split in the middle (the state handed to the next window too).
+    /// The AVX2 variants ([`crate::estimators::wide`]) make the baseline's bits: the 15-state
+    /// smoother (its forward EKF, propagations and updates, and its backward pass) over ten
+    /// minutes of a simulated orbit, the split in the middle (the state handed to the next
+    /// window too).
     /// This machine kind has AVX2; one without it cannot compare the two, and says so.
-    #[cfg(target_arch = "x86_64")]
     #[test]
-    #[allow(unsafe_code)]
     fn the_avx2_variant_makes_the_same_bits() {
         use crate::estimators::C15;
         assert!(
-            std::arch::is_x86_feature_detected!("avx2"),
+            crate::estimators::wide::enabled(),
             "this CPU has no AVX2: the variant cannot be compared (the baseline runs)"
         );
         let mut sc = crate::scenario::Scenario::from_file(std::path::Path::new(
@@ -353,10 +344,10 @@ mod tests {
             ..FilterTuning::default()
         };
         let split = events.len() / 2;
-        let (base, base_state) = smooth_core_body::<C15, 15>(None, &events, tuning, split).unwrap();
-        // SAFETY: AVX2 was seen above.
-        let (wide, wide_state) =
-            unsafe { smooth_core_avx2::<C15, 15>(None, &events, tuning, split) }.unwrap();
+        let (base, base_state) = crate::estimators::wide::baseline(|| {
+            smooth_core::<C15, 15>(None, &events, tuning, split).unwrap()
+        });
+        let (wide, wide_state) = smooth_core::<C15, 15>(None, &events, tuning, split).unwrap();
         assert!(base.estimates.len() > 5000, "{}", base.estimates.len());
         let bits = |e: &[Estimate]| -> Vec<u64> {
             e.iter()
