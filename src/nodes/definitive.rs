@@ -332,6 +332,18 @@ mod tests {
         thread.push(estimates[i..].to_vec(), Vec::new())
     }
 
+    /// The rows `smoother` makes on the caller's thread: the reference of the thread's.
+    fn inline_rows(
+        mut smoother: DefinitiveSmoother,
+        estimates: &[RatedEstimate],
+        events: &[Event],
+    ) -> Vec<RatedEstimate> {
+        let mut rows = Vec::new();
+        smoother.push(estimates, events, &mut rows).expect("push");
+        smoother.finish(&mut rows).expect("finish");
+        rows
+    }
+
     /// The thread makes the rows the caller's thread makes, bit for bit and in order, whatever
     /// the batches (blocks released inside one included: lag 60 s, step 25 s). A batch carries
     /// the estimates of the gyro epochs its events reach, as the filter node's polls do.
@@ -339,10 +351,7 @@ mod tests {
     fn the_thread_makes_the_callers_rows_whatever_the_batching() {
         let (estimates, events) = filter_output();
         let new = || DefinitiveSmoother::new(15, FilterTuning::default(), 60.0, 25.0);
-        let mut here = Vec::new();
-        let mut inline = new();
-        inline.push(&estimates, &events, &mut here).expect("push");
-        inline.finish(&mut here).expect("finish");
+        let here = inline_rows(new(), &estimates, &events);
         assert_eq!(here.len(), estimates.len(), "a row per estimate");
         for batch in [1, 211, 20_000] {
             let mut thread = SmootherThread::spawn(new()).expect("spawn");
@@ -366,10 +375,7 @@ mod tests {
     fn rows_after_the_end_come_block_by_block() {
         let (estimates, events) = filter_output();
         let new = || DefinitiveSmoother::new(15, FilterTuning::default(), 60.0, 25.0);
-        let mut here = Vec::new();
-        let mut inline = new();
-        inline.push(&estimates, &events, &mut here).expect("push");
-        inline.finish(&mut here).expect("finish");
+        let here = inline_rows(new(), &estimates, &events);
         let mut thread = SmootherThread::spawn(new()).expect("spawn");
         thread.push(estimates, events).expect("push");
         thread.end().expect("end");
