@@ -304,3 +304,52 @@ fn cpus_pins_the_launcher_and_every_node() {
         "a refused launch wrote output"
     );
 }
+
+/// `run --offline` SIGKILLed while it writes the definitive product a block at a time (the
+/// one-day launch rerun into the directory of a good run): the good run's five files stay
+/// byte for byte, what the killed run wrote is only in `*.partial` files, cut short, and no
+/// summary of it claims anything.
+#[test]
+fn an_offline_run_killed_mid_product_leaves_the_previous_product_untouched() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    offline(&dir);
+    let names = [
+        "product.csv",
+        "product.aem",
+        "quicklook.csv",
+        "quicklook.aem",
+        "summary.json",
+    ];
+    let good: Vec<Vec<u8>> = names
+        .iter()
+        .map(|n| std::fs::read(dir.join(n)).unwrap())
+        .collect();
+    let mut run = Command::new(env!("CARGO_BIN_EXE_padstream"))
+        .args(["run", "--offline", "launch/one_day.toml", "--out"])
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Definitive rows exist: the kill lands while the smoother's blocks are being written.
+    let partial = dir.join("product.csv.partial");
+    let before = wait_for_rows(&partial, 1000);
+    run.kill().unwrap();
+    assert!(!run.wait().unwrap().success(), "the killed run succeeded");
+    for (name, bytes) in names.iter().zip(&good) {
+        assert!(
+            std::fs::read(dir.join(name)).unwrap() == *bytes,
+            "{name} of the good run was changed by the killed one"
+        );
+    }
+    let after = complete_rows(&partial);
+    assert!(
+        (before..864_000).contains(&after),
+        "{before} rows before the kill, {after} after, of a day's 864 000"
+    );
+    assert!(
+        !dir.join("summary.json.partial").exists(),
+        "a SIGKILLed run wrote a summary"
+    );
+}
