@@ -270,6 +270,9 @@ pub struct EkfStream<const C: usize> {
     pending: u32,
     /// Star residuals, one per update after the initialisation.
     pub innovations: Vec<(MissionTime, Innovation)>,
+    /// The filter after each star update (the initialisation included) since the last
+    /// [`EkfStream::take_updates`], when asked for by [`EkfStream::keep_updates`].
+    updates: Option<Vec<Ekf<C>>>,
 }
 
 impl<const C: usize> EkfStream<C> {
@@ -280,7 +283,24 @@ impl<const C: usize> EkfStream<C> {
             tuning,
             pending: 0,
             innovations: Vec::new(),
+            updates: None,
         }
+    }
+
+    /// From now on, keeps a copy of the filter after each star update, for
+    /// [`EkfStream::take_updates`] (≤ 1.9 kB each): the checkpoints a smoother of the same
+    /// filter over the same events would compute again.
+    pub fn keep_updates(&mut self) {
+        self.updates.get_or_insert_with(Vec::new);
+    }
+
+    /// The filter after each star update since the last call, in order (none unless
+    /// [`EkfStream::keep_updates`] was called).
+    pub fn take_updates(&mut self) -> Vec<Ekf<C>> {
+        self.updates
+            .as_mut()
+            .map(std::mem::take)
+            .unwrap_or_default()
     }
 
     /// The filter, once initialised.
@@ -296,6 +316,7 @@ impl<const C: usize> EkfStream<C> {
             tuning: self.tuning,
             pending: self.pending,
             innovations: Vec::new(),
+            updates: None,
         }
     }
 
@@ -311,6 +332,9 @@ impl<const C: usize> EkfStream<C> {
                     match &mut self.filter {
                         None => self.filter = Some(Ekf::new(*time, measurement, self.tuning)),
                         Some(f) => self.innovations.push((*time, f.update(measurement)?)),
+                    }
+                    if let (Some(kept), Some(f)) = (&mut self.updates, &self.filter) {
+                        kept.push(f.clone());
                     }
                     self.pending |= flags::STAR_UPDATE;
                 }

@@ -182,6 +182,15 @@ pub enum EstimateError {
         /// Window end, ns.
         end: i64,
     },
+    /// The filter states handed to a smoother do not match the star events they go with
+    /// (one after each star update): a fault of the caller, not of the data.
+    #[error("{given} filter states handed over for {stars} star events")]
+    UpdatesMismatch {
+        /// States handed over.
+        given: usize,
+        /// Star events among the events.
+        stars: usize,
+    },
     /// A covariance lost positive definiteness (numerical failure).
     #[error("{what} is not positive definite")]
     NotPositiveDefinite {

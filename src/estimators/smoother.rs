@@ -84,13 +84,118 @@ impl<const C: usize, const N: usize> Smoothed<C, N> {
     }
 }
 
-/// A frozen filter right after a star update (or the initialisation).
-struct Checkpoint<const C: usize> {
+/// A frozen filter right after a star update (or the initialisation, or at the start of a
+/// window).
+#[derive(Debug, Clone)]
+pub(super) struct Checkpoint<const C: usize> {
     /// Index of the first event after the update.
     next_event: usize,
     /// Whether a star update made it (false for a given initial state).
     updated: bool,
     filter: Ekf<C>,
+}
+
+/// The forward pass: the EKF over the events so far, with a checkpoint after every update.
+/// The backward pass ([`smooth_backward`]) re-propagates from these, so it can run over any
+/// prefix of the events the pass has taken; a [`super::windowed::WindowedSmoother`] thus runs
+/// the forward EKF once over the stream, not once per window.
+#[derive(Debug, Clone)]
+pub(super) struct Forward<const C: usize> {
+    tuning: FilterTuning,
+    filter: Option<Ekf<C>>,
+    checkpoints: Vec<Checkpoint<C>>,
+}
+
+impl<const C: usize> Forward<C> {
+    /// A pass starting from `initial` (the EKF's state before the first event), or
+    /// initialising at the first valid star frame.
+    pub(super) fn new(initial: Option<Ekf<C>>, tuning: FilterTuning) -> Self {
+        let checkpoints = initial
+            .iter()
+            .map(|f| Checkpoint {
+                next_event: 0,
+                updated: false,
+                filter: f.clone(),
+            })
+            .collect();
+        Forward {
+            tuning,
+            filter: initial,
+            checkpoints,
+        }
+    }
+
+    /// Takes `event`, the `index`-th of the events the backward pass will be given.
+    #[inline(always)]
+    pub(super) fn step(&mut self, index: usize, event: &Event) -> Result<(), EstimateError> {
+        match event {
+            Event::Star { time, measurement } => {
+                let f = match &mut self.filter {
+                    None => self
+                        .filter
+                        .insert(Ekf::new(*time, measurement, self.tuning)),
+                    Some(f) => {
+                        f.update(measurement)?;
+                        f
+                    }
+                };
+                self.checkpoints.push(Checkpoint {
+                    next_event: index + 1,
+                    updated: true,
+                    filter: f.clone(),
+                });
+            }
+            Event::Propagate { rate, dt, end } => {
+                if let Some(f) = &mut self.filter {
+                    f.propagate(rate, *dt, *end);
+                }
+            }
+            Event::Record { .. } => {}
+        }
+        Ok(())
+    }
+
+    /// As [`Forward::step`] for a pass whose filter runs elsewhere over the same events:
+    /// `given` is that filter right after `event` when it is a star frame (its state is the
+    /// one this pass would compute, bit for bit), and nothing is propagated here.
+    pub(super) fn step_given(&mut self, index: usize, event: &Event, given: Option<Ekf<C>>) {
+        if let (Event::Star { .. }, Some(filter)) = (event, given) {
+            self.checkpoints.push(Checkpoint {
+                next_event: index + 1,
+                updated: true,
+                filter,
+            });
+        }
+    }
+
+    /// The checkpoints so far, in event order.
+    pub(super) fn checkpoints(&self) -> &[Checkpoint<C>] {
+        &self.checkpoints
+    }
+
+    /// Whether the filter has started (a given state or a valid star frame).
+    pub(super) fn started(&self) -> bool {
+        !self.checkpoints.is_empty()
+    }
+
+    /// The events before `split` are gone: `at_split` (the filter's state before the event
+    /// that was at `split`) becomes the start, and the checkpoints count from there.
+    pub(super) fn rebase(&mut self, split: usize, at_split: Option<Ekf<C>>) {
+        self.checkpoints.retain(|c| c.next_event > split);
+        for c in &mut self.checkpoints {
+            c.next_event -= split;
+        }
+        if let Some(filter) = at_split {
+            self.checkpoints.insert(
+                0,
+                Checkpoint {
+                    next_event: 0,
+                    updated: false,
+                    filter,
+                },
+            );
+        }
+    }
 }
 
 /// The result of a smoother run.
@@ -124,18 +229,6 @@ pub fn smooth_from<const C: usize, const N: usize>(
     smooth_core::<C, N>(initial, events, tuning, events.len()).map(|(run, _)| run)
 }
 
-/// As [`smooth_from`], also returning the forward filter's state after `events[..split]` (none
-/// before the first valid star frame): where the next window of a
-/// [`super::windowed::WindowedSmoother`] starts.
-pub fn smooth_window<const C: usize, const N: usize>(
-    initial: Option<Ekf<C>>,
-    events: &[Event],
-    tuning: FilterTuning,
-    split: usize,
-) -> Result<(Vec<Estimate>, Option<Ekf<C>>), EstimateError> {
-    smooth_core::<C, N>(initial, events, tuning, split).map(|(run, state)| (run.estimates, state))
-}
-
 /// What [`smooth_core`] returns: the run, and the forward filter's state at the split.
 type CoreRun<const C: usize> = (SmootherRun, Option<Ekf<C>>);
 
@@ -162,51 +255,40 @@ fn smooth_core_body<const C: usize, const N: usize>(
     split: usize,
 ) -> Result<CoreRun<C>, EstimateError> {
     assert_eq!(N, 3 + C, "smooth::<C, N> needs N = 3 + C");
-    // Forward pass: keep a checkpoint after every update.
-    let mut checkpoints: Vec<Checkpoint<C>> = Vec::new();
-    if let Some(f) = &initial {
-        checkpoints.push(Checkpoint {
-            next_event: 0,
-            updated: false,
-            filter: f.clone(),
-        });
-    }
-    let mut filter = initial;
-    let mut at_split = None;
+    let mut forward = Forward::new(initial, tuning);
     for (i, event) in events.iter().enumerate() {
-        if i == split {
-            at_split = filter.clone();
-        }
-        match event {
-            Event::Star { time, measurement } => {
-                match &mut filter {
-                    None => filter = Some(Ekf::new(*time, measurement, tuning)),
-                    Some(f) => {
-                        f.update(measurement)?;
-                    }
-                }
-                if let Some(f) = &filter {
-                    checkpoints.push(Checkpoint {
-                        next_event: i + 1,
-                        updated: true,
-                        filter: f.clone(),
-                    });
-                }
-            }
-            Event::Propagate { rate, dt, end } => {
-                if let Some(f) = &mut filter {
-                    f.propagate(rate, *dt, *end);
-                }
-            }
-            Event::Record { .. } => {}
-        }
+        forward.step(i, event)?;
     }
-    if split >= events.len() {
-        at_split = filter.clone();
-    }
+    smooth_backward_body::<C, N>(&forward.checkpoints, events, split)
+}
+
+/// The backward pass over `events`, from the checkpoints a [`Forward`] pass over them kept;
+/// also returns the filter's state before `events[split]` (after them all for a `split` past
+/// the end; none before the filter started), re-propagated as the pass goes, which is the
+/// forward pass's bit for bit. Its AVX2 variant where the CPU has it.
+pub(super) fn smooth_backward<const C: usize, const N: usize>(
+    checkpoints: &[Checkpoint<C>],
+    events: &[Event],
+    split: usize,
+) -> Result<CoreRun<C>, EstimateError> {
+    super::wide::run(
+        #[inline(always)]
+        || smooth_backward_body::<C, N>(checkpoints, events, split),
+    )
+}
+
+#[inline(always)]
+fn smooth_backward_body<const C: usize, const N: usize>(
+    checkpoints: &[Checkpoint<C>],
+    events: &[Event],
+    split: usize,
+) -> Result<CoreRun<C>, EstimateError> {
+    assert_eq!(N, 3 + C, "smooth::<C, N> needs N = 3 + C");
     if checkpoints.is_empty() {
         return Err(EstimateError::NoValidStar);
     }
+    let split = split.min(events.len());
+    let mut at_split = None;
 
     // Backward pass, one checkpoint interval at a time, last first.
     let recorded = events
@@ -237,7 +319,10 @@ fn smooth_core_body<const C: usize, const N: usize>(
         } else {
             0
         };
-        for event in &events[start..end] {
+        for (k, event) in events[start..end].iter().enumerate() {
+            if start + k == split {
+                at_split = Some(f.clone());
+            }
             match event {
                 Event::Record { time, coasted } => {
                     let coast = if *coasted { flags::COASTED } else { 0 };
@@ -250,6 +335,9 @@ fn smooth_core_body<const C: usize, const N: usize>(
                 }
                 Event::Star { .. } => unreachable!("star events only at checkpoint boundaries"),
             }
+        }
+        if end == split {
+            at_split = Some(f.clone());
         }
         longest = longest.max(steps.len());
         let last = states[states.len() - 1];

@@ -12,21 +12,24 @@
 //! block's window end, which converges on the whole-span smoother's as the lag grows (the
 //! cost is measured in docs/accuracy.md, "The definitive product").
 //!
-//! The forward pass of each window restarts from an exact copy of the previous pass's state,
-//! so the windows together are one forward EKF run; the trigger and the cut depend only on the
-//! events' mission times, never on how they were batched, so a streamed run and an offline
-//! run give the same rows bit for bit.
+//! The forward EKF runs once over the stream, as the events come ([`super::smoother`]'s
+//! forward pass, keeping a checkpoint after each star update); a block's release runs only the
+//! backward pass, which re-propagates from those checkpoints, and the filter's state at the
+//! cut, re-propagated on the way, becomes the next window's first checkpoint. The trigger and
+//! the cut depend only on the events' mission times, never on how they were batched, so a
+//! streamed run and an offline run give the same rows bit for bit.
 //!
-//! **Cost.** Each block re-runs forward and backward over `step + lag` s to release `step` s:
-//! `(step + lag) / step` times the work of one whole-span smoother (2× at the defaults, lag =
-//! step = 1500 s). Memory: the window's events (≤ 80 B each, ~21 per second) and, during a
-//! block, the smoother's checkpoints and its longest checkpoint interval ([`super::smoother`]):
-//! ≈ 12 MB for a 3000 s window of the 15-state filter, plus 2.1 kB per gyro step of the longest
-//! starless stretch inside the window.
+//! **Cost.** Each block re-runs the backward pass (its re-propagation and RTS steps) over
+//! `step + lag` s to release `step` s: `(step + lag) / step` times the backward work of one
+//! whole-span smoother (2× at the defaults, lag = step = 1500 s), plus one forward EKF. An
+//! earlier version also re-ran the forward pass over each window, a tenth of the smoother's
+//! time. Memory: the window's events (≤ 80 B each, ~21 per second) and checkpoints (≤ 1.9 kB
+//! after each star update), ≈ 12 MB for a 3000 s window of the 15-state filter at 1 Hz stars,
+//! plus, during a block, 2.1 kB per gyro step of the longest checkpoint interval (the longest
+//! starless stretch inside the window).
 
-use super::ekf::Ekf;
 use super::events::Event;
-use super::smoother::smooth_window;
+use super::smoother::{Forward, smooth_backward};
 use super::{Estimate, EstimateError, FilterTuning};
 use crate::time::MissionTime;
 
@@ -36,15 +39,18 @@ pub const DEFAULT_LAG_S: f64 = 1500.0;
 /// The smoother over a sliding window. `N` must be `3 + C`.
 #[derive(Debug, Clone)]
 pub struct WindowedSmoother<const C: usize, const N: usize> {
-    tuning: FilterTuning,
     lag_ns: i64,
     step_ns: i64,
-    /// The filter state just before `events[0]` (none before the first valid star frame).
-    initial: Option<Ekf<C>>,
+    /// The forward EKF over the stream so far, its checkpoints those of `events` (the
+    /// first, the filter's state before `events[0]`; none before the first valid star frame).
+    forward: Forward<C>,
     /// The events not yet released, in stream order.
     events: Vec<Event>,
     /// The end of the block to release next (set at the first gyro epoch).
     cut: Option<i64>,
+    /// Whether the forward filter's states are handed in ([`WindowedSmoother::push_given`])
+    /// or computed here ([`WindowedSmoother::push`]); set by the first event.
+    fed: Option<bool>,
 }
 
 impl<const C: usize, const N: usize> WindowedSmoother<C, N> {
@@ -53,12 +59,12 @@ impl<const C: usize, const N: usize> WindowedSmoother<C, N> {
     pub fn new(tuning: FilterTuning, lag_s: f64, step_s: f64) -> Self {
         assert_eq!(N, 3 + C, "WindowedSmoother::<C, N> needs N = 3 + C");
         WindowedSmoother {
-            tuning,
             lag_ns: (lag_s * 1e9).round() as i64,
             step_ns: ((step_s * 1e9).round() as i64).max(1),
-            initial: None,
+            forward: Forward::new(None, tuning),
             events: Vec::new(),
             cut: None,
+            fed: None,
         }
     }
 
@@ -69,6 +75,16 @@ impl<const C: usize, const N: usize> WindowedSmoother<C, N> {
 
     /// The next merged event (stream order); appends the rows it makes final to `out`.
     pub fn push(&mut self, event: &Event, out: &mut Vec<Estimate>) -> Result<(), EstimateError> {
+        if self.fed == Some(true) {
+            return Err(EstimateError::UpdatesMismatch { given: 0, stars: 1 });
+        }
+        self.fed = Some(false);
+        self.forward.step(self.events.len(), event)?;
+        self.take(event, out)
+    }
+
+    /// Adds `event` (the forward pass has taken it) to the window; releases a block when due.
+    fn take(&mut self, event: &Event, out: &mut Vec<Estimate>) -> Result<(), EstimateError> {
         self.events.push(*event);
         let Event::Record { time, .. } = event else {
             return Ok(());
@@ -79,6 +95,40 @@ impl<const C: usize, const N: usize> WindowedSmoother<C, N> {
         if time.ns() >= cut.saturating_add(self.lag_ns) {
             self.release(cut, out)?;
             self.cut = Some(cut.saturating_add(self.step_ns));
+        }
+        Ok(())
+    }
+
+    /// As [`WindowedSmoother::push`] for each of `events`, but the forward filter runs
+    /// elsewhere: `updates` is that filter (the same tuning, over the same events) after each
+    /// of their star frames, in order — the filter node's ([`super::ekf::EkfStream::keep_updates`]).
+    /// It saves the smoother a pass of the EKF over the stream and makes the same rows. A
+    /// smoother takes its events one way or the other all along.
+    pub fn push_given(
+        &mut self,
+        events: &[Event],
+        updates: Vec<super::ekf::Ekf<C>>,
+        out: &mut Vec<Estimate>,
+    ) -> Result<(), EstimateError> {
+        let stars = events
+            .iter()
+            .filter(|e| matches!(e, Event::Star { .. }))
+            .count();
+        if stars != updates.len() || self.fed == Some(false) {
+            return Err(EstimateError::UpdatesMismatch {
+                given: updates.len(),
+                stars,
+            });
+        }
+        self.fed = Some(true);
+        let mut updates = updates.into_iter();
+        for event in events {
+            let given = match event {
+                Event::Star { .. } => updates.next(),
+                _ => None,
+            };
+            self.forward.step_given(self.events.len(), event, given);
+            self.take(event, out)?;
         }
         Ok(())
     }
@@ -102,14 +152,18 @@ impl<const C: usize, const N: usize> WindowedSmoother<C, N> {
         if split == 0 {
             return Ok(());
         }
-        let started =
-            self.initial.is_some() || self.events.iter().any(|e| matches!(e, Event::Star { .. }));
-        if started {
-            let (estimates, state) =
-                smooth_window::<C, N>(self.initial.take(), &self.events, self.tuning, split)?;
-            out.extend(estimates.into_iter().filter(|e| e.time < MissionTime(cut)));
-            self.initial = state;
+        let mut at_split = None;
+        if self.forward.started() {
+            let (run, state) =
+                smooth_backward::<C, N>(self.forward.checkpoints(), &self.events, split)?;
+            out.extend(
+                run.estimates
+                    .into_iter()
+                    .filter(|e| e.time < MissionTime(cut)),
+            );
+            at_split = state;
         }
+        self.forward.rebase(split, at_split);
         self.events.drain(..split);
         Ok(())
     }
@@ -228,6 +282,46 @@ mod tests {
         assert_eq!(flags(&a), flags(&whole));
         // The last block, smoothed with everything, is the whole-span smoother's.
         assert_eq!(a.last(), whole.last());
+    }
+
+    /// Given the filter's states after its star updates (the filter node's, over the same
+    /// events in its own batches), the smoother makes the rows it makes running the filter
+    /// itself, bit for bit; states that do not match the events' star frames are an error.
+    #[test]
+    fn given_the_filters_states_it_makes_the_same_rows() {
+        use crate::estimators::ekf::EkfStream;
+        let ev = events("nominal", 400.0);
+        let want = windowed(&ev, 60.0, 25.0, 1);
+        let mut filter = EkfStream::<C15>::new(FilterTuning::default());
+        filter.keep_updates();
+        let mut w = WindowedSmoother::<C15, 15>::new(FilterTuning::default(), 60.0, 25.0);
+        let (mut got, mut sink) = (Vec::new(), Vec::new());
+        for chunk in ev.chunks(333) {
+            filter.process(chunk, &mut sink).unwrap();
+            w.push_given(chunk, filter.take_updates(), &mut got)
+                .unwrap();
+        }
+        w.finish(&mut got).unwrap();
+        assert_eq!(got, want);
+
+        let mut w = WindowedSmoother::<C15, 15>::new(FilterTuning::default(), 60.0, 25.0);
+        let stars = ev[..2000]
+            .iter()
+            .filter(|e| matches!(e, Event::Star { .. }))
+            .count();
+        assert!(stars > 1, "{stars} star frames");
+        let mut filter = EkfStream::<C15>::new(FilterTuning::default());
+        filter.keep_updates();
+        filter.process(&ev[..2000], &mut sink).unwrap();
+        let mut short = filter.take_updates();
+        short.pop();
+        assert_eq!(
+            w.push_given(&ev[..2000], short, &mut got),
+            Err(EstimateError::UpdatesMismatch {
+                given: stars - 1,
+                stars
+            })
+        );
     }
 
     /// The cost of the window against the whole-span smoother on a full orbit with an 800 s

@@ -12,7 +12,7 @@
 use std::io::{self, Write};
 
 use crate::attitude::to_wire;
-use crate::formats::float_text::write_sci;
+use crate::formats::float_text::TextLine;
 use crate::offline::{ProductRow, Source};
 use crate::time::calendar::{TaiNs, format_tai, write_tai};
 
@@ -150,13 +150,15 @@ impl<W: Write> AemWriter<W> {
         writeln!(out)?;
         writeln!(out, "DATA_START")?;
         let rows = std::mem::take(&mut self.rows);
+        let mut line = TextLine::new();
         for (t, [x, y, z, w]) in &rows {
-            write_tai(&mut self.out, TaiNs(self.header.epoch.0 + t))?;
+            line.clear();
+            write_tai(&mut line, TaiNs(self.header.epoch.0 + t))?;
             for v in [x, y, z, w] {
-                self.out.write_all(b" ")?;
-                write_sci(&mut self.out, *v)?;
+                line.push_float(b' ', *v);
             }
-            self.out.write_all(b"\n")?;
+            line.push_byte(b'\n');
+            self.out.write_all(line.as_bytes())?;
         }
         writeln!(self.out, "DATA_STOP")?;
         self.written += rows.len() as u64;

@@ -8,7 +8,7 @@ use padstream_messages::{GyroStatus, StarStatus};
 
 use crate::attitude::{Quat, from_wire, to_wire};
 use crate::estimators::{CalibrationEstimate, Estimate};
-use crate::formats::float_text::write_sci;
+use crate::formats::float_text::TextLine;
 use crate::formats::record_errors::{BadKind, ReadError};
 use crate::offline::{Loss, Method, ProductRow, Source};
 use crate::telemetry::{
@@ -38,7 +38,7 @@ pub trait CsvRecord {
     /// What the `time_ns` column means for this record.
     const TIME_MEANING: &'static str;
     /// Writes one record as a line (without the newline).
-    fn write_fields(&self, out: &mut impl Write) -> io::Result<()>;
+    fn write_fields(&self, out: &mut TextLine) -> io::Result<()>;
     /// Parses one record from its fields (exactly `COLUMNS.len()` of them).
     fn parse_fields(fields: &[&str]) -> Result<Self, FieldError>
     where
@@ -237,6 +237,8 @@ pub fn parse_csv<R: CsvRecord>(
 pub struct CsvWriter<W: Write> {
     out: W,
     rows: u64,
+    /// The line being written, kept from one record to the next.
+    line: TextLine,
 }
 
 impl<W: Write> CsvWriter<W> {
@@ -251,13 +253,19 @@ impl<W: Write> CsvWriter<W> {
             writeln!(out, "# {k} = {v}")?;
         }
         writeln!(out, "{}", R::COLUMNS.join(","))?;
-        Ok(CsvWriter { out, rows: 0 })
+        Ok(CsvWriter {
+            out,
+            rows: 0,
+            line: TextLine::new(),
+        })
     }
 
     /// Appends one record.
     pub fn write<R: CsvRecord>(&mut self, record: &R) -> io::Result<()> {
-        record.write_fields(&mut self.out)?;
-        self.out.write_all(b"\n")?;
+        self.line.clear();
+        record.write_fields(&mut self.line)?;
+        self.line.push_byte(b'\n');
+        self.out.write_all(self.line.as_bytes())?;
         self.rows += 1;
         Ok(())
     }
@@ -281,24 +289,23 @@ impl<W: Write> CsvWriter<W> {
 
 /// `,a,b,c` in shortest round-trip scientific form (reads back to the same f64; the text
 /// `{:e}` writes, faster: [`super::float_text`]).
-fn vec3(out: &mut impl Write, v: &Vector3<f64>) -> io::Result<()> {
+fn vec3(out: &mut TextLine, v: &Vector3<f64>) -> io::Result<()> {
     fields(out, &[v.x, v.y, v.z])
 }
 
-fn quat(out: &mut impl Write, q: &Quat) -> io::Result<()> {
+fn quat(out: &mut TextLine, q: &Quat) -> io::Result<()> {
     fields(out, &to_wire(q))
 }
 
 /// An integer as `Display` writes it, without `core::fmt` (two per product row).
-fn write_int(out: &mut impl Write, v: impl itoa::Integer) -> io::Result<()> {
+fn write_int(out: &mut TextLine, v: impl itoa::Integer) -> io::Result<()> {
     out.write_all(itoa::Buffer::new().format(v).as_bytes())
 }
 
 /// `,a,b,…` as [`vec3`] writes them.
-fn fields(out: &mut impl Write, values: &[f64]) -> io::Result<()> {
+fn fields(out: &mut TextLine, values: &[f64]) -> io::Result<()> {
     for &x in values {
-        out.write_all(b",")?;
-        write_sci(out, x)?;
+        out.push_float(b',', x);
     }
     Ok(())
 }
@@ -316,7 +323,7 @@ impl CsvRecord for GyroSample {
     ];
     const TIME_MEANING: &'static str = "start of the sample interval, ns since epoch";
 
-    fn write_fields(&self, out: &mut impl Write) -> io::Result<()> {
+    fn write_fields(&self, out: &mut TextLine) -> io::Result<()> {
         write!(out, "{},{},{}", self.time.ns(), self.seq, self.interval_ns)?;
         vec3(out, &self.angle_increment_rad)?;
         write!(out, ",{}", self.status)
@@ -362,7 +369,7 @@ impl CsvRecord for StarFrame {
     ];
     const TIME_MEANING: &'static str = "time of validity of the frame, ns since epoch";
 
-    fn write_fields(&self, out: &mut impl Write) -> io::Result<()> {
+    fn write_fields(&self, out: &mut TextLine) -> io::Result<()> {
         write!(out, "{},{}", self.time.ns(), self.seq)?;
         match &self.reading {
             StarReading::Valid(m) => {
@@ -427,7 +434,7 @@ impl CsvRecord for TruthSample {
     ];
     const TIME_MEANING: &'static str = "gyro epoch, ns since epoch";
 
-    fn write_fields(&self, out: &mut impl Write) -> io::Result<()> {
+    fn write_fields(&self, out: &mut TextLine) -> io::Result<()> {
         write!(out, "{}", self.time.ns())?;
         quat(out, &self.attitude)?;
         vec3(out, &self.body_rate_rad_s)?;
@@ -449,7 +456,7 @@ impl CsvRecord for StarlessInterval {
     const COLUMNS: &'static [&'static str] = &["start_ns", "end_ns", "cause"];
     const TIME_MEANING: &'static str = "interval [start_ns, end_ns), ns since epoch";
 
-    fn write_fields(&self, out: &mut impl Write) -> io::Result<()> {
+    fn write_fields(&self, out: &mut TextLine) -> io::Result<()> {
         write!(out, "{},{},{}", self.start.ns(), self.end.ns(), self.cause)
     }
 
@@ -506,7 +513,7 @@ impl CsvRecord for ProductRow {
     ];
     const TIME_MEANING: &'static str = "gyro epoch, ns since epoch";
 
-    fn write_fields(&self, out: &mut impl Write) -> io::Result<()> {
+    fn write_fields(&self, out: &mut TextLine) -> io::Result<()> {
         let e = &self.estimate;
         let c = &e.calibration;
         write_int(out, e.time.ns())?;

@@ -20,15 +20,84 @@ use std::io::{self, Write};
 /// The longest text written: sign, 17 digits, point, `e`, exponent sign and three digits.
 const LONGEST: usize = 1 + 17 + 1 + 1 + 1 + 3;
 
-/// Writes `x` as `format!("{x:e}")` would (see the module's note on why it is the same).
-pub fn write_sci(out: &mut impl Write, x: f64) -> io::Result<()> {
-    if !fast_is_exact(x) {
-        return write!(out, "{x:e}");
+/// One line of a text file being built: its fields are formatted in place, and the line goes
+/// to the file in one write. A float a write cost a call to `memcpy` of a few bytes per field,
+/// a tenth of a product row's CPU.
+#[derive(Debug, Clone)]
+pub struct TextLine {
+    /// Room for the line and one more field; `bytes[..end]` is the line.
+    bytes: Vec<u8>,
+    end: usize,
+}
+
+impl Default for TextLine {
+    fn default() -> Self {
+        TextLine::new()
     }
-    let mut buffer = zmij::Buffer::new();
-    let mut text = [0u8; LONGEST];
-    let n = to_scientific(buffer.format_finite(x).as_bytes(), &mut text);
-    out.write_all(&text[..n])
+}
+
+impl TextLine {
+    /// An empty line, with room for a product row.
+    pub fn new() -> TextLine {
+        TextLine {
+            bytes: vec![0; 1024],
+            end: 0,
+        }
+    }
+
+    /// Empties the line for the next one.
+    pub fn clear(&mut self) {
+        self.end = 0;
+    }
+
+    /// The line so far.
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.bytes[..self.end]
+    }
+
+    /// Makes room for `more` bytes past the end.
+    fn reserve(&mut self, more: usize) {
+        if self.bytes.len() < self.end + more {
+            self.bytes.resize(2 * (self.end + more), 0);
+        }
+    }
+
+    /// Appends the byte `sep` and then `x` as `format!("{x:e}")` would (see the module's note
+    /// on why it is the same).
+    pub fn push_float(&mut self, sep: u8, x: f64) {
+        if !fast_is_exact(x) {
+            // Writing to memory does not fail.
+            let _ = write!(self, "{}{x:e}", char::from(sep));
+            return;
+        }
+        self.reserve(SCRATCH);
+        let mut buffer = zmij::Buffer::new();
+        let text = buffer.format_finite(x).as_bytes();
+        if let Ok(slot) = <&mut Scratch>::try_from(&mut self.bytes[self.end..self.end + SCRATCH]) {
+            slot[0] = sep;
+            self.end += to_scientific(text, slot);
+        }
+    }
+
+    /// Appends the byte `b`.
+    pub fn push_byte(&mut self, b: u8) {
+        self.reserve(1);
+        self.bytes[self.end] = b;
+        self.end += 1;
+    }
+}
+
+impl Write for TextLine {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.reserve(buf.len());
+        self.bytes[self.end..self.end + buf.len()].copy_from_slice(buf);
+        self.end += buf.len();
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        Ok(())
+    }
 }
 
 /// Whether the shortest digits of `x` are unique and no bound of its rounding interval is a
@@ -49,74 +118,109 @@ fn fast_is_exact(x: f64) -> bool {
 }
 
 /// Rewrites zmij's text of a finite non-zero float (`-0.00123`, `1.5e-7`, `12.25`, `1e+16`)
-/// in `core::fmt`'s scientific form (`-1.23e-3`, `1.5e-7`, `1.225e1`, `1e16`) into `out`;
-/// returns the length. zmij writes no trailing zeros but the `.0` of a whole number.
-fn to_scientific(text: &[u8], out: &mut [u8; LONGEST]) -> usize {
-    let mut n = 0;
-    let text = match text.split_first() {
-        Some((b'-', rest)) => {
-            out[0] = b'-';
-            n = 1;
-            rest
+/// in `core::fmt`'s scientific form (`-1.23e-3`, `1.5e-7`, `1.225e1`, `1e16`) into `out`,
+/// after the separator in `out[0]`; returns the length with it. zmij writes no trailing zeros
+/// but the `.0` of a whole number, and its fixed form `0.000ddd` only from 1e-5 up. The few
+/// branches follow the text's form, not its bytes (a byte-at-a-time loop mispredicted on
+/// every float), and the digits move as fixed-size blocks from a padded copy of the text
+/// ([`Padded`]): copies of the exact length were calls to `memcpy` of a few bytes each.
+fn to_scientific(text: &[u8], out: &mut Scratch) -> usize {
+    let (negative, t) = match text.split_first() {
+        Some((b'-', rest)) => (true, rest),
+        _ => (false, text),
+    };
+    let len = t.len().min(LONGEST);
+    let mut padded = Padded([0; 2 * LONGEST]);
+    // Two fixed-size copies that overlap (a copy of `len` bytes would be a call).
+    match len {
+        16.. => {
+            padded.0[..16].copy_from_slice(&t[..16]);
+            padded.0[len - 8..len].copy_from_slice(&t[len - 8..len]);
         }
-        _ => text,
-    };
-    let mut put = |bytes: &[u8]| {
-        out[n..n + bytes.len()].copy_from_slice(bytes);
-        n += bytes.len();
-    };
-    let power = if let Some(e) = text.iter().position(|&c| c == b'e') {
-        // Already `d[.ddd]e±XX`: the mantissa as it is, the exponent without `+` or leading 0s.
-        put(&text[..e]);
-        parse_exponent(&text[e + 1..])
-    } else {
-        let point = text.iter().position(|&c| c == b'.').unwrap_or(text.len());
-        let (whole, fraction) = (&text[..point], text.get(point + 1..).unwrap_or(&[]));
-        let fraction = match fraction {
-            [b'0'] => &[][..],
-            f => f,
-        };
-        if whole == b"0" {
-            // 0.000ddd: the digits after the zeros.
-            let zeros = fraction.iter().take_while(|&&c| c == b'0').count();
-            let (first, rest) = fraction[zeros..].split_first().unwrap_or((&b'0', &[]));
-            put(std::slice::from_ref(first));
-            if !rest.is_empty() {
-                put(b".");
-                put(rest);
-            }
-            -(zeros as i32) - 1
-        } else {
-            // ddd.ddd: the first digit, then the rest of both parts.
-            let (first, rest) = whole.split_first().unwrap_or((&b'0', &[]));
-            put(std::slice::from_ref(first));
-            if !rest.is_empty() || !fraction.is_empty() {
-                put(b".");
-                put(rest);
-                put(fraction);
-            }
-            whole.len() as i32 - 1
+        8.. => {
+            padded.0[..8].copy_from_slice(&t[..8]);
+            padded.0[len - 8..len].copy_from_slice(&t[len - 8..len]);
         }
-    };
-    put(b"e");
-    if power < 0 {
-        put(b"-");
+        _ => {
+            for (p, &c) in padded.0.iter_mut().zip(&t[..len]) {
+                *p = c;
+            }
+        }
     }
-    let p = power.unsigned_abs();
-    let digits = [
-        b'0' + (p / 100) as u8,
-        b'0' + (p / 10 % 10) as u8,
-        b'0' + (p % 10) as u8,
-    ];
-    let skip = if p >= 100 {
-        0
-    } else if p >= 10 {
-        1
+    let t = &padded.0;
+    out[1] = b'-';
+    let mut n = 1 + usize::from(negative);
+    // zmij's exponent is `e` and a sign before one to three digits.
+    let e_at = (3..=5)
+        .map(|k| len.wrapping_sub(k))
+        .find(|&i| t.get(i) == Some(&b'e'));
+    let power = if let Some(e) = e_at {
+        // `d[.ddd]e±XX`: the mantissa as it is, the exponent without `+` or leading 0s.
+        n = padded.put(out, n, 0, e);
+        parse_exponent(&t[e + 1..len])
+    } else if t[0] == b'0' {
+        // `0.000ddd`: the digits after the zeros.
+        let first = t[2..len]
+            .iter()
+            .position(|&c| c != b'0')
+            .map_or(len, |i| i + 2);
+        out[n] = if first < len { t[first] } else { b'0' };
+        n += 1;
+        if first + 1 < len {
+            out[n] = b'.';
+            n = padded.put(out, n + 1, first + 1, len);
+        }
+        1 - first as i32
     } else {
-        2
+        // `ddd.ddd`: the first digit, then the rest of both parts (no `.0`).
+        let point = t[..len].iter().position(|&c| c == b'.').unwrap_or(len);
+        let end = if len == point + 2 && t[point + 1] == b'0' {
+            point
+        } else {
+            len
+        };
+        out[n] = t[0];
+        n += 1;
+        if end > 1 {
+            out[n] = b'.';
+            n = padded.put(out, n + 1, 1, point);
+            if end > point {
+                n = padded.put(out, n, point + 1, end);
+            }
+        }
+        point as i32 - 1
     };
-    put(&digits[skip..]);
-    n
+    out[n] = b'e';
+    out[n + 1] = b'-';
+    n += 1 + usize::from(power < 0);
+    let p = power.unsigned_abs();
+    out[n] = b'0' + (p / 100) as u8;
+    n += usize::from(p >= 100);
+    out[n] = b'0' + (p / 10 % 10) as u8;
+    n += usize::from(p >= 10);
+    out[n] = b'0' + (p % 10) as u8;
+    n + 1
+}
+
+/// The text of one field, with room for a whole [`Padded::put`] block past its end.
+type Scratch = [u8; SCRATCH];
+
+/// The bytes of [`Scratch`].
+const SCRATCH: usize = 1 + 2 * LONGEST;
+
+/// zmij's text (≤ [`LONGEST`] bytes) followed by zeros, so that any part of it can be moved
+/// as one block of [`LONGEST`] bytes.
+struct Padded([u8; 2 * LONGEST]);
+
+impl Padded {
+    /// Puts the text's bytes `from..to` at `out[at..]` and returns the end; the block's bytes
+    /// past it are overwritten next or not written out.
+    fn put(&self, out: &mut Scratch, at: usize, from: usize, to: usize) -> usize {
+        let at = at.min(LONGEST + 1);
+        let from = from.min(LONGEST);
+        out[at..at + LONGEST].copy_from_slice(&self.0[from..from + LONGEST]);
+        at + to.saturating_sub(from)
+    }
 }
 
 fn parse_exponent(text: &[u8]) -> i32 {
@@ -136,9 +240,11 @@ mod tests {
     use rand::{RngExt, SeedableRng};
 
     fn ours(x: f64) -> String {
-        let mut v = Vec::new();
-        write_sci(&mut v, x).expect("write to a Vec");
-        String::from_utf8(v).expect("ASCII")
+        let mut line = TextLine::new();
+        line.push_float(b',', x);
+        let text = String::from_utf8(line.as_bytes().to_vec()).expect("ASCII");
+        let float = text.strip_prefix(',').expect("the separator first");
+        float.to_string()
     }
 
     /// Compares with `core::fmt` and says which value differs (the whole point is identity).

@@ -14,6 +14,7 @@ use std::thread::JoinHandle;
 
 use nalgebra::Vector3;
 
+use crate::estimators::ekf::Ekf;
 use crate::estimators::events::Event;
 use crate::estimators::windowed::WindowedSmoother;
 use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
@@ -22,9 +23,21 @@ use crate::estimators::{C6, C15, Estimate, EstimateError, FilterTuning};
 /// estimate's calibration: each use says which).
 pub type RatedEstimate = (Estimate, Vector3<f64>);
 
+/// The filter's states after the star updates of some events, in order: a
+/// `Vec<Ekf<C>>` from [`crate::nodes::filter_node::FilterNode::take_updates`], boxed because
+/// the smoother's state size is chosen at run time. The smoother starts its intervals from
+/// them instead of running the filter over the events again.
+pub type FilterUpdates = Box<dyn std::any::Any + Send>;
+
 /// What the two state sizes of the windowed smoother have in common.
 trait Window: std::fmt::Debug + Send {
     fn push(&mut self, event: &Event, out: &mut Vec<Estimate>) -> Result<(), EstimateError>;
+    fn push_given(
+        &mut self,
+        events: &[Event],
+        updates: Vec<FilterUpdates>,
+        out: &mut Vec<Estimate>,
+    ) -> Result<(), EstimateError>;
     fn finish(&mut self, out: &mut Vec<Estimate>) -> Result<(), EstimateError>;
     fn held(&self) -> usize;
 }
@@ -32,6 +45,27 @@ trait Window: std::fmt::Debug + Send {
 impl<const C: usize, const N: usize> Window for WindowedSmoother<C, N> {
     fn push(&mut self, event: &Event, out: &mut Vec<Estimate>) -> Result<(), EstimateError> {
         WindowedSmoother::push(self, event, out)
+    }
+    fn push_given(
+        &mut self,
+        events: &[Event],
+        updates: Vec<FilterUpdates>,
+        out: &mut Vec<Estimate>,
+    ) -> Result<(), EstimateError> {
+        let mut states = Vec::new();
+        for u in updates {
+            match u.downcast::<Vec<Ekf<C>>>() {
+                Ok(v) => states.extend(*v),
+                // Another state size's filter: nothing here can use it.
+                Err(_) => {
+                    return Err(EstimateError::UpdatesMismatch {
+                        given: 0,
+                        stars: events.len(),
+                    });
+                }
+            }
+        }
+        WindowedSmoother::push_given(self, events, states, out)
     }
     fn finish(&mut self, out: &mut Vec<Estimate>) -> Result<(), EstimateError> {
         WindowedSmoother::finish(self, out)
@@ -72,19 +106,29 @@ impl DefinitiveSmoother {
     }
 
     /// The filter's latest output: its estimates with their measured rates and the events
-    /// behind them (from [`crate::nodes::filter_node::FilterNode::poll_measured`]). Appends the
-    /// rows made final, each with its corrected rate, to `out`.
+    /// behind them (from [`crate::nodes::filter_node::FilterNode::poll_measured`]), and the
+    /// filter's states after their star updates when it kept them (the same filter, tuning
+    /// and state size as this smoother's; a smoother is given them always or never).
+    /// Appends the rows made final, each with its corrected rate, to `out`.
     pub fn push(
         &mut self,
         estimates: &[RatedEstimate],
         events: &[Event],
+        updates: Option<Vec<FilterUpdates>>,
         out: &mut Vec<RatedEstimate>,
     ) -> Result<(), EstimateError> {
         self.rates
             .extend(estimates.iter().map(|(e, r)| (e.time.ns(), *r)));
         self.smoothed.clear();
-        for e in events {
-            self.window.push(e, &mut self.smoothed)?;
+        match updates {
+            Some(updates) => self
+                .window
+                .push_given(events, updates, &mut self.smoothed)?,
+            None => {
+                for e in events {
+                    self.window.push(e, &mut self.smoothed)?;
+                }
+            }
         }
         self.emit(out);
         Ok(())
@@ -125,8 +169,12 @@ pub const SMOOTHER_QUEUE: usize = 256;
 /// estimate. 256 estimates are 25.6 s of 10 Hz mission time, against a lag of 1500 s.
 pub const SMOOTHER_HANDOFF: usize = 256;
 
+/// The filter's output gathered for the smoother: estimates, events, and the filter's states
+/// after the events' star updates when it keeps them.
+type Output = (Vec<RatedEstimate>, Vec<Event>, Option<Vec<FilterUpdates>>);
+
 enum Batch {
-    Data(Vec<RatedEstimate>, Vec<Event>),
+    Data(Output),
     End,
 }
 
@@ -137,7 +185,7 @@ enum Batch {
 #[derive(Debug)]
 pub struct SmootherThread {
     /// The filter's output not yet handed over ([`SMOOTHER_HANDOFF`]).
-    pending: (Vec<RatedEstimate>, Vec<Event>),
+    pending: Output,
     batches: Option<SyncSender<Batch>>,
     rows: Receiver<Result<Vec<RatedEstimate>, EstimateError>>,
     thread: Option<JoinHandle<()>>,
@@ -154,8 +202,8 @@ impl SmootherThread {
                 for batch in inbox {
                     let mut out = Vec::new();
                     let (result, last) = match batch {
-                        Batch::Data(estimates, events) => {
-                            (smoother.push(&estimates, &events, &mut out), false)
+                        Batch::Data((estimates, events, updates)) => {
+                            (smoother.push(&estimates, &events, updates, &mut out), false)
                         }
                         Batch::End => (smoother.finish(&mut out), true),
                     };
@@ -172,7 +220,7 @@ impl SmootherThread {
                 }
             })?;
         Ok(SmootherThread {
-            pending: (Vec::new(), Vec::new()),
+            pending: (Vec::new(), Vec::new(), None),
             batches: Some(batches),
             rows,
             thread: Some(thread),
@@ -186,12 +234,18 @@ impl SmootherThread {
         &mut self,
         estimates: Vec<RatedEstimate>,
         events: Vec<Event>,
+        updates: Option<FilterUpdates>,
     ) -> Result<(), EstimateError> {
-        if self.pending.0.is_empty() && self.pending.1.is_empty() {
-            self.pending = (estimates, events);
+        let pending = &mut self.pending;
+        if pending.0.is_empty() && pending.1.is_empty() {
+            pending.0 = estimates;
+            pending.1 = events;
         } else {
-            self.pending.0.extend(estimates);
-            self.pending.1.extend(events);
+            pending.0.extend(estimates);
+            pending.1.extend(events);
+        }
+        if let Some(u) = updates {
+            pending.2.get_or_insert_with(Vec::new).push(u);
         }
         if self.pending.0.len() < SMOOTHER_HANDOFF {
             return Ok(());
@@ -200,14 +254,14 @@ impl SmootherThread {
     }
 
     fn hand_over(&mut self) -> Result<(), EstimateError> {
-        let (estimates, events) = std::mem::take(&mut self.pending);
-        if estimates.is_empty() && events.is_empty() {
+        if self.pending.0.is_empty() && self.pending.1.is_empty() {
             return Ok(());
         }
+        let batch = std::mem::take(&mut self.pending);
         let Some(batches) = &self.batches else {
             return Ok(());
         };
-        if batches.send(Batch::Data(estimates, events)).is_err() {
+        if batches.send(Batch::Data(batch)).is_err() {
             // The thread stopped: at an error (take it) or in a panic (resume it).
             let mut sink = Vec::new();
             self.take_rows(&mut sink)?;
@@ -325,11 +379,11 @@ mod tests {
                     .take_while(|(e, _)| e.time <= t)
                     .count()
             });
-            thread.push(estimates[i..i + n].to_vec(), chunk.to_vec())?;
+            thread.push(estimates[i..i + n].to_vec(), chunk.to_vec(), None)?;
             i += n;
             thread.take_rows(rows)?;
         }
-        thread.push(estimates[i..].to_vec(), Vec::new())
+        thread.push(estimates[i..].to_vec(), Vec::new(), None)
     }
 
     /// The rows `smoother` makes on the caller's thread: the reference of the thread's.
@@ -339,7 +393,9 @@ mod tests {
         events: &[Event],
     ) -> Vec<RatedEstimate> {
         let mut rows = Vec::new();
-        smoother.push(estimates, events, &mut rows).expect("push");
+        smoother
+            .push(estimates, events, None, &mut rows)
+            .expect("push");
         smoother.finish(&mut rows).expect("finish");
         rows
     }
@@ -377,7 +433,7 @@ mod tests {
         let new = || DefinitiveSmoother::new(15, FilterTuning::default(), 60.0, 25.0);
         let here = inline_rows(new(), &estimates, &events);
         let mut thread = SmootherThread::spawn(new()).expect("spawn");
-        thread.push(estimates, events).expect("push");
+        thread.push(estimates, events, None).expect("push");
         thread.end().expect("end");
         let (mut there, mut blocks) = (Vec::new(), 0);
         while thread.wait_rows(&mut there).expect("rows") {
@@ -402,7 +458,7 @@ mod tests {
         let mut inline = new();
         let mut here = Vec::new();
         let want = inline
-            .push(&estimates, &events, &mut here)
+            .push(&estimates, &events, None, &mut here)
             .and_then(|()| inline.finish(&mut here))
             .expect_err("a NaN covariance fails");
         assert!(

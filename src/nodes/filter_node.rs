@@ -224,6 +224,24 @@ impl<const C: usize> FilterNode<C> {
         Ok(())
     }
 
+    /// From now on, keeps the filter after each star update ([`EkfStream::keep_updates`]):
+    /// what the definitive smoother of this filter starts its intervals from.
+    pub fn keep_updates(&mut self) {
+        self.ekf.keep_updates();
+    }
+
+    /// The filter after each star update of the events drained since the last call, in order.
+    pub fn take_updates(&mut self) -> Vec<crate::estimators::ekf::Ekf<C>> {
+        self.ekf.take_updates()
+    }
+
+    /// A copy of the node's EKF as it stands (after every merged event drained so far),
+    /// without its innovation history: continuing it over the next events gives the node's
+    /// filter bit for bit.
+    pub fn ekf_checkpoint(&self) -> EkfStream<C> {
+        self.ekf.checkpoint()
+    }
+
     /// Gyro samples waiting for the star watermark.
     pub fn pending(&self) -> usize {
         self.merger.pending_gyro()

@@ -19,6 +19,7 @@
 //! - [`splice_engine`]: the batch node's bounded buffers and splices on request.
 //! - [`product_assembly`]: the product node's row release, with splices put in.
 //! - [`product_files`]: the product CSV and AEM writer the product node and the offline run share.
+//! - [`writeback`]: the product files' data synced as they grow, not all at the commit.
 //! - [`run_outputs`]: files written as `*.partial` and renamed into place when the run
 //!   completed; a failed run's `summary.json.partial`.
 //! - [`run_summary`]: `summary.json` accumulated row by row as the product is written.
@@ -46,3 +47,4 @@ pub mod run_outputs;
 pub mod run_summary;
 pub mod splice_engine;
 pub mod supervision;
+pub mod writeback;

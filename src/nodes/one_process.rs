@@ -283,6 +283,8 @@ fn filter_smoothing<const C: usize>(
     product: &ProductConfig,
 ) -> Result<(Vec<Estimate>, Counters, SmootherThread), RunError> {
     let mut node = FilterNode::<C>::new(tuning);
+    // The smoother starts its intervals from the filter's states after its star updates.
+    node.keep_updates();
     for m in stars {
         node.on_star(m);
     }
@@ -304,7 +306,7 @@ fn filter_smoothing<const C: usize>(
         let mut events = Vec::new();
         node.poll_measured(&mut measured, &mut events)?;
         estimates.extend(measured.iter().map(|(e, _)| *e));
-        smoother.push(measured, events)?;
+        smoother.push(measured, events, Some(Box::new(node.take_updates())))?;
     }
     node.report_unused_stars();
     Ok((estimates, node.counters, smoother))

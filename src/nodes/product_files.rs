@@ -16,6 +16,7 @@ use crate::nodes::run_outputs::{
     AEM_FILE, PRODUCT_BIN_FILE, PRODUCT_FILE, QUICKLOOK_AEM_FILE, QUICKLOOK_FILE,
     filter_quicklook_files, partial,
 };
+use crate::nodes::writeback::Writeback;
 use crate::offline::ProductRow;
 use crate::time::calendar::{TimeSystem, parse_iso};
 
@@ -29,13 +30,14 @@ pub struct ProductFiles {
     /// `product.bin`, for a definitive product whose launch file asks for it.
     bin: Option<(AttitudeBinWriter<BufWriter<File>>, PathBuf)>,
     last_ns: Option<i64>,
+    /// The files' data synced as they grow, so that the commit's sync is short.
+    writeback: Writeback,
 }
 
-fn create(path: &Path) -> Result<BufWriter<File>, WriteError> {
-    let file = File::create(path).map_err(|source| WriteError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+/// Creates `path` for writing; a second handle on it goes to `handles` (for the writeback).
+fn create(path: &Path, handles: &mut Vec<(PathBuf, File)>) -> Result<BufWriter<File>, WriteError> {
+    let file = File::create(path).map_err(io_at(path))?;
+    handles.push((path.to_path_buf(), file.try_clone().map_err(io_at(path))?));
     Ok(BufWriter::with_capacity(1 << 20, file))
 }
 
@@ -72,7 +74,7 @@ impl ProductFiles {
     ) -> Result<ProductFiles, WriteError> {
         let (csv, aem) = filter_quicklook_files(filter);
         let meta = filter_quicklook_meta(launch, epoch, filter);
-        Self::create_named(out, launch, epoch, meta, (&csv, &aem))
+        Self::create_named(out, launch, epoch, meta, (&csv, &aem), false)
     }
 
     fn create_as(
@@ -91,13 +93,8 @@ impl ProductFiles {
         } else {
             product_meta(launch, epoch)
         };
-        let mut files = Self::create_named(out, launch, epoch, meta.clone(), names)?;
-        if !quicklook && launch.product.binary {
-            let path = partial(out, PRODUCT_BIN_FILE);
-            let w = AttitudeBinWriter::new(create(&path)?, &meta).map_err(io_at(&path))?;
-            files.bin = Some((w, path));
-        }
-        Ok(files)
+        let binary = !quicklook && launch.product.binary;
+        Self::create_named(out, launch, epoch, meta, names, binary)
     }
 
     fn create_named(
@@ -106,12 +103,14 @@ impl ProductFiles {
         epoch: &str,
         meta: FileMeta,
         (csv_name, aem_name): (&str, &str),
+        binary: bool,
     ) -> Result<ProductFiles, WriteError> {
         std::fs::create_dir_all(out).map_err(io_at(out))?;
         let csv_path = partial(out, csv_name);
         let aem_path = partial(out, aem_name);
-        let csv =
-            CsvWriter::new::<ProductRow>(create(&csv_path)?, &meta).map_err(io_at(&csv_path))?;
+        let mut handles = Vec::new();
+        let csv = CsvWriter::new::<ProductRow>(create(&csv_path, &mut handles)?, &meta)
+            .map_err(io_at(&csv_path))?;
         let epoch_tai = parse_iso(epoch, TimeSystem::Tai).map_err(|e| WriteError::Io {
             path: aem_path.clone(),
             source: std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()),
@@ -124,14 +123,25 @@ impl ProductFiles {
             epoch: epoch_tai,
             comment: meta.source.clone(),
         };
-        let aem = AemWriter::new(create(&aem_path)?, header).map_err(io_at(&aem_path))?;
+        let aem =
+            AemWriter::new(create(&aem_path, &mut handles)?, header).map_err(io_at(&aem_path))?;
+        let bin = if binary {
+            let path = partial(out, PRODUCT_BIN_FILE);
+            let w = AttitudeBinWriter::new(create(&path, &mut handles)?, &meta)
+                .map_err(io_at(&path))?;
+            Some((w, path))
+        } else {
+            None
+        };
+        let writeback = Writeback::spawn(handles).map_err(io_at(&csv_path))?;
         Ok(ProductFiles {
             csv,
             aem,
             csv_path,
             aem_path,
-            bin: None,
+            bin,
             last_ns: None,
+            writeback,
         })
     }
 
@@ -167,6 +177,7 @@ impl ProductFiles {
         if let Some((w, path)) = self.bin {
             w.finish().map_err(io_at(&path))?;
         }
+        self.writeback.finish()?;
         Ok(rows)
     }
 }

@@ -2,7 +2,9 @@
 //!
 //! It validates and merges the gyro and star streams exactly as the filter node does
 //! ([`FilterNode`]), keeps the merged events and the EKF estimates of the last `retention`
-//! of mission time, and checkpoints of the method's EKF every [`CHECKPOINT_EVENTS`] events.
+//! of mission time, and checkpoints of the method's EKF every [`CHECKPOINT_EVENTS`] events
+//! (when the method smooths the product filter itself, RTS15 over the 15-state filter, its
+//! EKF is the filter node's: copied at the first poll past each multiple, not run twice).
 //! A request for a gap is served once the data reach the end of its window (gap end + post
 //! margin) or the streams end: the window's smoother starts from the EKF state at the window's
 //! start (the nearest checkpoint run forward), so the result equals the offline splice over
@@ -84,6 +86,18 @@ impl MethodEkf {
         }
     }
 
+    /// The product filter's EKF (`P` calibration states) as the method's, when the method is
+    /// the smoother of that same filter: then the two are the same computation, and the
+    /// engine runs it once.
+    fn of_node<const P: usize>(method: Method, stream: EkfStream<P>) -> Option<MethodEkf> {
+        let stream: Box<dyn std::any::Any> = Box::new(stream);
+        match method {
+            Method::Rts6 => stream.downcast::<EkfStream<C6>>().ok().map(MethodEkf::C6),
+            Method::Rts15 => stream.downcast::<EkfStream<C15>>().ok().map(MethodEkf::C15),
+            _ => None,
+        }
+    }
+
     fn start(&self) -> WindowStart {
         match self {
             MethodEkf::Batch => WindowStart::Batch,
@@ -116,6 +130,9 @@ pub struct SpliceEngine<const P: usize> {
     base: usize,
     estimates: Vec<Estimate>,
     method_ekf: MethodEkf,
+    /// Whether the method's EKF is the product filter's (the filter node's inside `node`),
+    /// which then gives the checkpoints and `method_ekf` stays unused.
+    method_is_node: bool,
     /// Absolute index of the next event the method's EKF takes.
     method_next: usize,
     checkpoints: VecDeque<(usize, MethodEkf)>,
@@ -133,6 +150,10 @@ impl<const P: usize> SpliceEngine<P> {
     /// An engine keeping `retention_s` of mission time.
     pub fn new(tuning: FilterTuning, settings: SpliceSettings, retention_s: f64) -> Self {
         let method_ekf = MethodEkf::new(settings.method, tuning);
+        let method_is_node = matches!(
+            (settings.method, P),
+            (Method::Rts6, C6) | (Method::Rts15, C15)
+        );
         SpliceEngine {
             node: FilterNode::new(tuning),
             settings,
@@ -143,6 +164,7 @@ impl<const P: usize> SpliceEngine<P> {
             estimates: Vec::new(),
             checkpoints: VecDeque::from([(0, method_ekf.checkpoint())]),
             method_ekf,
+            method_is_node,
             method_next: 0,
             pending: Vec::new(),
             first_gyro: None,
@@ -221,9 +243,19 @@ impl<const P: usize> SpliceEngine<P> {
         if let Some(e) = self.fresh.last() {
             self.latest = Some(e.time);
         }
-        // The method's EKF follows, leaving a checkpoint every CHECKPOINT_EVENTS events.
+        // The method's EKF follows, leaving a checkpoint every CHECKPOINT_EVENTS events; the
+        // node's own, when it is the method's, at the first poll past each multiple.
         let end = self.base + self.events.len();
-        let mut i = self.base + from;
+        if self.method_is_node {
+            if end / CHECKPOINT_EVENTS > self.method_next / CHECKPOINT_EVENTS
+                && let Some(cp) =
+                    MethodEkf::of_node::<P>(self.settings.method, self.node.ekf_checkpoint())
+            {
+                self.checkpoints.push_back((end, cp));
+            }
+            self.method_next = end;
+        }
+        let mut i = self.method_next.max(self.base + from);
         while i < end {
             let next_mark = (self.method_next / CHECKPOINT_EVENTS + 1) * CHECKPOINT_EVENTS;
             let stop = next_mark.min(end);

@@ -9,6 +9,7 @@
 //! dead nodes and counts the drop.
 
 pub mod args;
+pub mod cadence;
 pub mod health;
 pub mod latency_log;
 pub mod membership;
@@ -216,10 +217,77 @@ impl WaitSet {
             .0
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, timeout);
         WAITS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        waited.map(|_| ()).map_err(|e| BusError::Receive {
-            service: "waitset".into(),
-            reason: format!("{e:?}"),
-        })
+        waited.map(|_| ()).map_err(|e| receive_error(&e))
+    }
+
+    /// As [`WaitSet::wait`], for a node that expects a message at `due` (its inputs'
+    /// [`cadence::Cadence`]): sleeps only until `due.from`, then polls the wake-ups without
+    /// sleeping until one comes or `due.until` has passed, so that its CPU is running when the
+    /// message is sent (see [`cadence`] for why); after that, or without a due time, it blocks
+    /// as `wait` does. The caller polls its receivers either way. Returns whether a wake-up
+    /// was already pending when the poll began: it came during the sleep's last fraction of a
+    /// ms, which no wake-up ends (epoll waits in whole ms), so the schedule is late
+    /// ([`cadence::Cadence::late`]); a node that only learned from what it saw would otherwise
+    /// keep sleeping past its messages, each seen late and confirming the late schedule.
+    pub fn wait_due(&self, timeout: Duration, due: Option<cadence::Due>) -> Result<bool, BusError> {
+        let Some(due) = due else {
+            return self.wait(timeout).map(|()| false);
+        };
+        let now = latency_log::wall_ns();
+        if now >= due.until {
+            return self.wait(timeout).map(|()| false);
+        }
+        let before = Duration::from_nanos(u64::try_from(due.from - now).unwrap_or(0));
+        if before >= timeout {
+            return self.wait(timeout).map(|()| false);
+        }
+        // epoll waits in whole ms, rounded up: the sleep's last fraction of a ms is a plain
+        // sleep (an early message waits for it; none comes before the schedule).
+        let whole = Duration::from_millis(before.as_millis() as u64);
+        if !whole.is_zero() && self.woken_within(whole)? {
+            WAITS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            return Ok(false);
+        }
+        let rest = due.from - latency_log::wall_ns();
+        let slept = rest > 0;
+        if slept {
+            std::thread::sleep(Duration::from_nanos(rest as u64));
+        }
+        // One wait for the receivers (`WAITS` counts it once), however many polls it takes.
+        WAITS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let mut first = true;
+        while latency_log::wall_ns() < due.until {
+            if self.woken_within(Duration::ZERO)? {
+                return Ok(slept && first);
+            }
+            first = false;
+            // Lets a sender that shares this CPU run (the replay whose message is awaited).
+            std::thread::yield_now();
+        }
+        self.wait(timeout).map(|()| false)
+    }
+
+    /// Whether an attached receiver was notified within `timeout` (whole ms; zero: only
+    /// whether one is now), not counted in [`WAITS`].
+    fn woken_within(&self, timeout: Duration) -> Result<bool, BusError> {
+        let mut woken = false;
+        self.0
+            .wait_and_process_once_with_timeout(
+                |_| {
+                    woken = true;
+                    CallbackProgression::Stop
+                },
+                timeout,
+            )
+            .map_err(|e| receive_error(&e))?;
+        Ok(woken)
+    }
+}
+
+fn receive_error(e: &impl Debug) -> BusError {
+    BusError::Receive {
+        service: "waitset".into(),
+        reason: format!("{e:?}"),
     }
 }
 
@@ -669,14 +737,19 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
     }
 
     /// Consumes the pending wake-ups, if a [`WaitSet`] of this process has returned since
-    /// this receiver last did ([`WAITS`]). Call it before draining the queue: a message sent
-    /// after that notifies again, so no wake-up is lost, and a listener left readable makes
-    /// at most one wait return at once, not a busy loop.
-    pub fn clear_wakeups(&self) {
+    /// this receiver last did ([`WAITS`]); returns whether it did. Call it before draining
+    /// the queue: a message sent after that notifies again, so no wake-up is lost, and a
+    /// listener left readable makes at most one wait return at once, not a busy loop. A node
+    /// on the quicklook's path may drain and publish first and clear after, as long as it
+    /// drains again before its next wait when this returns `true` (each consume is a
+    /// `recvfrom` or two: not on the path of a message already there).
+    pub fn clear_wakeups(&self) -> bool {
         let waits = WAITS.load(std::sync::atomic::Ordering::Relaxed);
-        if self.cleared_at.replace(waits) != waits {
+        let stale = self.cleared_at.replace(waits) != waits;
+        if stale {
             let _ = self.data.try_wait(|_| {});
         }
+        stale
     }
 
     /// The next message, if one is queued.
@@ -873,8 +946,8 @@ mod tests {
     /// passes stays pending (so its publisher skips the syscall of the next) and wakes the next
     /// wait at once; once consumed, the wait after it sleeps its whole timeout (no spinning);
     /// and a message sent then wakes it at once (nothing lost). "At once" is well inside a
-    /// 10 s timeout. No other test of this binary waits on a [`WaitSet`] ([`WAITS`] is per
-    /// process).
+    /// 10 s timeout. Then the same for [`WaitSet::wait_due`] ([`wait_due_wakes_and_blocks`]).
+    /// No other test of this binary waits on a [`WaitSet`] ([`WAITS`] is per process).
     #[test]
     fn wakeups_are_consumed_once_after_each_wait() {
         let p = prefix("wake");
@@ -919,9 +992,92 @@ mod tests {
         assert!(waited(long) < long / 2, "a wake-up was lost");
         rx.clear_wakeups();
         assert_eq!(rx.try_receive().unwrap().map(|m| m.seq), Some(3));
+        wait_due_wakes_and_blocks(&p, &ws, &tx, &rx);
         drop(_guard);
         drop((ws, tx, rx, producer, consumer));
         remove_shm(&p);
+    }
+
+    /// A wait for a due message ends on a wake-up in its sleep (saying the schedule is on
+    /// time) and in its poll; one pending when a sub-ms sleep ends says the schedule is late;
+    /// with nothing sent it polls to the window's end and then blocks its whole timeout. The
+    /// margins (seconds against ms) make none of it a matter of speed.
+    fn wait_due_wakes_and_blocks(
+        p: &RunPrefix,
+        ws: &WaitSet,
+        tx: &Sender<GyroSample>,
+        rx: &Receiver<GyroSample>,
+    ) {
+        let sample = |seq| GyroSample {
+            seq,
+            interval_ns: 1,
+            ..GyroSample::default()
+        };
+        let window = |from_ms: i64, until_ms: i64| {
+            let now = latency_log::wall_ns();
+            Some(cadence::Due {
+                from: now + from_ms * 1_000_000,
+                at: now + from_ms * 1_000_000,
+                until: now + until_ms * 1_000_000,
+            })
+        };
+        let long = Duration::from_secs(10);
+        let received = |seq| {
+            rx.clear_wakeups();
+            assert_eq!(rx.try_receive().unwrap().map(|m| m.seq), Some(seq));
+        };
+        // Sent before a wait whose poll starts in 5 s: the sleep ends on it.
+        tx.send(sample(10)).unwrap();
+        let started = Instant::now();
+        assert!(!ws.wait_due(long, window(5000, 6000)).unwrap(), "on time");
+        assert!(
+            started.elapsed() < Duration::from_millis(2500),
+            "slept through it"
+        );
+        received(10);
+        // Sent before a wait whose poll starts in 0.3 ms: found when the poll starts.
+        tx.send(sample(11)).unwrap();
+        let due = latency_log::wall_ns() + 300_000;
+        let late = Some(cadence::Due {
+            from: due,
+            at: due,
+            until: due + 1_000_000_000,
+        });
+        assert!(ws.wait_due(long, late).unwrap(), "the schedule is late");
+        received(11);
+        // Sent 50 ms into a 5 s poll, by a second producer (ports stay on their thread).
+        let prefix = p.clone();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
+        let sender = std::thread::spawn(move || -> Result<usize, BusError> {
+            let bus = Bus::join(&prefix, "second-producer")?;
+            let tx = bus.sender::<GyroSample>(Topic::Gyro, 16)?;
+            tx.wait_for_subscribers(1, Duration::from_secs(10))?;
+            let _ = ready_rx.recv();
+            std::thread::sleep(Duration::from_millis(50));
+            tx.send(GyroSample {
+                seq: 12,
+                interval_ns: 1,
+                ..GyroSample::default()
+            })
+        });
+        rx.wait_for_publishers(2, long).unwrap();
+        let _ = ready_tx.send(());
+        let started = Instant::now();
+        let late = ws.wait_due(long, window(0, 5000)).unwrap();
+        assert!(!late, "came during the poll");
+        assert!(
+            started.elapsed() < Duration::from_millis(2500),
+            "missed in the poll"
+        );
+        assert_eq!(sender.join().unwrap().unwrap(), 1);
+        received(12);
+        // Nothing sent: the poll ends with its window, then the wait blocks.
+        let short = Duration::from_millis(200);
+        let started = Instant::now();
+        assert!(!ws.wait_due(short, window(0, 20)).unwrap());
+        assert!(started.elapsed() >= short, "no block after the poll");
+        rx.clear_wakeups();
+        assert_eq!(rx.try_receive().unwrap(), None);
     }
 
     /// Two runs with different prefixes on the same topic do not see each other.

@@ -6,8 +6,10 @@ use std::time::Duration;
 use padstream_messages::topics::{Stream, Topic, qos};
 use padstream_messages::wire::{EndOfStream, GyroSample, StarFrame, Watermark};
 
+use padstream::launch::Speed;
 use padstream::nodes::filter_node::FilterNode;
 
+use crate::cadence::{Cadence, Due};
 use crate::{Bus, BusError, Health, Receiver, WaitGuard, WaitSet};
 
 /// The subscriptions of a node that consumes the replays.
@@ -67,8 +69,21 @@ impl SensorInputs {
         health: &Health,
         max_gyro: usize,
     ) -> Result<bool, BusError> {
-        let mut busy = false;
         self.clear_wakeups();
+        self.drain(node, state, health, max_gyro)
+    }
+
+    /// As [`SensorInputs::feed`] without consuming the wake-ups first: for a node that
+    /// publishes what this brought before it calls [`SensorInputs::clear_wakeups`], and
+    /// drains again before it waits if that consumed any.
+    pub fn drain<const C: usize>(
+        &self,
+        node: &mut FilterNode<C>,
+        state: &mut FeedState,
+        health: &Health,
+        max_gyro: usize,
+    ) -> Result<bool, BusError> {
+        let mut busy = false;
         state.marks.clear();
         while let Some(m) = self.star_mark.try_receive()? {
             state.marks.push(m);
@@ -90,6 +105,7 @@ impl SensorInputs {
             state.star_done = true;
             busy = true;
         }
+        let mut arrived = None;
         for _ in 0..max_gyro {
             let Some(m) = self.gyro.try_receive()? else {
                 break;
@@ -97,6 +113,10 @@ impl SensorInputs {
             busy = true;
             health.progress(m.time_ns);
             node.on_gyro(&m);
+            if let Some(c) = &mut state.cadence {
+                let now = *arrived.get_or_insert_with(crate::latency_log::wall_ns);
+                c.arrived(m.time_ns.saturating_add(m.interval_ns), now);
+            }
         }
         if !state.gyro_done && self.gyro_end.try_receive()?.is_some() {
             // Samples published before the end marker may still be queued: drain them first.
@@ -109,13 +129,18 @@ impl SensorInputs {
         Ok(busy)
     }
 
-    /// Consumes the pending wake-ups of all five (before draining their queues).
-    pub fn clear_wakeups(&self) {
-        self.gyro.clear_wakeups();
-        self.star.clear_wakeups();
-        self.star_mark.clear_wakeups();
-        self.gyro_end.clear_wakeups();
-        self.star_end.clear_wakeups();
+    /// Consumes the pending wake-ups of all five (before draining their queues); whether
+    /// any were ([`crate::Receiver::clear_wakeups`]).
+    pub fn clear_wakeups(&self) -> bool {
+        // Not short-circuited: each receiver consumes its own.
+        [
+            self.gyro.clear_wakeups(),
+            self.star.clear_wakeups(),
+            self.star_mark.clear_wakeups(),
+            self.gyro_end.clear_wakeups(),
+            self.star_end.clear_wakeups(),
+        ]
+        .contains(&true)
     }
 }
 
@@ -127,9 +152,33 @@ pub struct FeedState {
     /// The star stream's end marker came.
     pub star_done: bool,
     marks: Vec<Watermark>,
+    /// The gyro samples' schedule, in a paced run: when the next is due.
+    cadence: Option<Cadence>,
 }
 
 impl FeedState {
+    /// The state before the first pass of a run paced at `speed`.
+    pub fn new(speed: Speed) -> FeedState {
+        FeedState {
+            cadence: Cadence::new(speed),
+            ..FeedState::default()
+        }
+    }
+
+    /// The schedule was found late ([`crate::WaitSet::wait_due`]'s answer).
+    pub fn late(&mut self) {
+        if let Some(c) = &mut self.cadence {
+            c.late();
+        }
+    }
+
+    /// When the node's next input should arrive (at a paced speed, once two gyro samples
+    /// have): the next gyro sample, or, while one waits for its star watermark (`waiting`),
+    /// that watermark, due with it. The node waits with [`crate::WaitSet::wait_due`].
+    pub fn next_due(&self, waiting: bool) -> Option<Due> {
+        self.cadence.as_ref()?.next_input(waiting)
+    }
+
     /// Both streams have ended.
     pub fn ended(&self) -> bool {
         self.gyro_done && self.star_done

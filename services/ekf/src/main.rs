@@ -87,10 +87,14 @@ fn main() -> anyhow::Result<()> {
         .node
         .open_latency_log("time_ns,wall_ns")
         .map_err(anyhow::Error::msg)?;
+    // Paced, the filter is awake for each gyro sample's due time (padstream_bus::cadence).
+    let speed = padstream_bus::args::speed(cli.node.speed.as_deref(), launch.speed)
+        .map_err(anyhow::Error::msg)?;
+    let state = FeedState::new(speed);
     let counters = if states == 6 {
-        run::<C6>(&ports, health, tuning, smoother, log)?
+        run::<C6>(&ports, health, tuning, smoother, log, state)?
     } else {
-        run::<C15>(&ports, health, tuning, smoother, log)?
+        run::<C15>(&ports, health, tuning, smoother, log, state)?
     };
     println!(
         "{}",
@@ -107,6 +111,7 @@ fn run<const C: usize>(
     tuning: FilterTuning,
     smoother: Option<DefinitiveSmoother>,
     mut log: Option<LatencyLog>,
+    mut state: FeedState,
 ) -> anyhow::Result<(NodeCounters, u64)> {
     // The smoother's blocks run beside the stream, which never waits for them.
     let mut smoother = smoother
@@ -114,6 +119,10 @@ fn run<const C: usize>(
         .transpose()
         .context("starting the definitive smoother's thread")?;
     let mut node = FilterNode::<C>::new(tuning);
+    if smoother.is_some() {
+        // The smoother starts its intervals from the filter's states after its star updates.
+        node.keep_updates();
+    }
     let mut estimates = Vec::new();
     let mut events = Vec::new();
     let mut smoothed = Vec::new();
@@ -123,13 +132,13 @@ fn run<const C: usize>(
     } else {
         (filter_id::EKF6, filter_id::RTS6)
     };
-    let mut state = FeedState::default();
     let mut counters = NodeCounters::default();
     let mut seq = 0u64;
     let ws = WaitSet::new()?;
     let _inputs = p.inputs.attach(&ws)?;
     loop {
-        let busy = p.inputs.feed(&mut node, &mut state, health, 256)?;
+        // The wake-ups are consumed after the estimates are out (below).
+        let mut busy = p.inputs.drain(&mut node, &mut state, health, 256)?;
         estimates.clear();
         events.clear();
         node.poll_measured(&mut estimates, &mut events)?;
@@ -153,9 +162,16 @@ fn run<const C: usize>(
                 log = None;
             }
         }
+        // Consumed now, off the estimates' path; then the queues are drained again before
+        // any wait.
+        busy |= p.inputs.clear_wakeups();
         let produced = !estimates.is_empty();
         if let Some(smoother) = &mut smoother {
-            smoother.push(std::mem::take(&mut estimates), std::mem::take(&mut events))?;
+            smoother.push(
+                std::mem::take(&mut estimates),
+                std::mem::take(&mut events),
+                Some(Box::new(node.take_updates())),
+            )?;
             smoothed.clear();
             smoother.take_rows(&mut smoothed)?;
             send_smoothed(p, &smoothed, smoother_id, &mut smoothed_seq, &mut counters);
@@ -170,8 +186,8 @@ fn run<const C: usize>(
             node.report_unused_stars();
             break;
         }
-        if !busy && !produced {
-            ws.wait(IDLE_WAIT)?;
+        if !busy && !produced && ws.wait_due(IDLE_WAIT, state.next_due(node.pending() > 0))? {
+            state.late();
         }
     }
     p.out_end.send(wire::EndOfStream {

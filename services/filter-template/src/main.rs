@@ -18,6 +18,8 @@ use padstream::nodes::message_conversions::{gyro_from_wire, star_from_wire};
 use padstream::telemetry::StarMeasurement;
 use padstream::time::MissionTime;
 use padstream_bus::args::NodeArgs;
+use padstream_bus::cadence::Cadence;
+use padstream_bus::latency_log::wall_ns;
 use padstream_bus::sensors::SensorInputs;
 use padstream_bus::{NodeCounters, WaitSet};
 use padstream_messages::topics::{FilterName, Stream, Topic, qos};
@@ -87,7 +89,7 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let name = cli.node.name_or("filter-template").to_string();
     // Logging to stderr, health lines on stdout and `<prefix>/health` every 250 ms (item 7).
-    let (_launch, bus) = cli.node.start(&name).map_err(anyhow::Error::msg)?;
+    let (launch, bus) = cli.node.start(&name).map_err(anyhow::Error::msg)?;
     let me = FilterName::new(&name)?;
     // 1. Subscribe; announce readiness once connected (the replays wait for it).
     let inputs = SensorInputs::open(&bus)?;
@@ -113,6 +115,11 @@ fn main() -> anyhow::Result<()> {
     let health = bus.health();
     let ws = WaitSet::new()?;
     let _wakeups = inputs.attach(&ws)?;
+    // Optional, for the quicklook's latency in a paced run: the gyro samples' schedule, so
+    // that the wait below polls from just before each is due (services/README.md).
+    let speed = padstream_bus::args::speed(cli.node.speed.as_deref(), launch.speed)
+        .map_err(anyhow::Error::msg)?;
+    let mut cadence = Cadence::new(speed);
     loop {
         inputs.clear_wakeups();
         let mut busy = false;
@@ -149,6 +156,9 @@ fn main() -> anyhow::Result<()> {
                 Some(g) => {
                     last_gyro = Some(m.time_ns);
                     merger.push_gyro(g);
+                    if let Some(c) = &mut cadence {
+                        c.arrived(m.time_ns.saturating_add(m.interval_ns), wall_ns());
+                    }
                 }
                 None => counters.rejected += 1,
             }
@@ -181,7 +191,15 @@ fn main() -> anyhow::Result<()> {
             break;
         }
         if !busy {
-            ws.wait(Duration::from_millis(10))?;
+            // The next gyro sample, or the star watermark that releases the one waiting.
+            let due = cadence
+                .as_ref()
+                .and_then(|c| c.next_input(merger.pending_gyro() > 0));
+            if ws.wait_due(Duration::from_millis(10), due)?
+                && let Some(c) = &mut cadence
+            {
+                c.late();
+            }
         }
     }
     // 5. The end of the stream, with what was sent.

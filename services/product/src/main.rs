@@ -27,6 +27,7 @@ use padstream::nodes::run_summary::{SourceFacts, SummaryBuilder};
 use padstream::offline::{ProductRow, Source as RowSource};
 use padstream::time::MissionTime;
 use padstream_bus::args::NodeArgs;
+use padstream_bus::cadence::Cadence;
 use padstream_bus::health::Liveness;
 use padstream_bus::{NodeCounters, Receiver, WaitSet};
 use padstream_messages::topics::{Stream, Topic, qos};
@@ -55,8 +56,6 @@ impl FilterPorts {
         batch: &mut Vec<wire::AttitudeEstimate>,
         mut receipts: Option<&mut LatencyLog>,
     ) -> anyhow::Result<StreamState> {
-        self.end.clear_wakeups();
-        self.rx.clear_wakeups();
         let ending = !done && self.end.try_receive()?.is_some();
         batch.clear();
         while let Some(m) = self.rx.try_receive()? {
@@ -72,6 +71,35 @@ impl FilterPorts {
             (false, false) => StreamState::Open,
         })
     }
+}
+
+/// Consumes the pending wake-ups of every input; whether any were
+/// ([`Receiver::clear_wakeups`]).
+fn clear_wakeups(
+    filters: &[FilterPorts],
+    smoothed: Option<&(
+        Receiver<wire::AttitudeEstimate>,
+        Receiver<wire::EndOfStream>,
+    )>,
+    sp: Option<&SplicePorts>,
+) -> bool {
+    let mut any = false;
+    for p in filters {
+        any |= p.rx.clear_wakeups();
+        any |= p.end.clear_wakeups();
+    }
+    if let Some((rows, end)) = smoothed {
+        any |= rows.clear_wakeups();
+        any |= end.clear_wakeups();
+    }
+    if let Some(sp) = sp {
+        any |= sp.gap.clear_wakeups();
+        any |= sp.gap_mark.clear_wakeups();
+        any |= sp.gap_end.clear_wakeups();
+        any |= sp.chunks.clear_wakeups();
+        any |= sp.chunks_end.clear_wakeups();
+    }
+    any
 }
 
 /// The inputs of a splicing run besides the EKF stream.
@@ -211,6 +239,11 @@ fn main() -> anyhow::Result<()> {
     let mut until: HashMap<u64, i64> = HashMap::new();
     let mut latency: HashMap<u64, f64> = HashMap::new();
     let ws = WaitSet::new()?;
+    // Paced, the node is awake when the primary filter's next row is due
+    // (padstream_bus::cadence): that row's latency is the quicklook's.
+    let speed = padstream_bus::args::speed(cli.node.speed.as_deref(), launch.speed)
+        .map_err(anyhow::Error::msg)?;
+    let mut cadence = Cadence::new(speed);
     // A filter silent this long (no heartbeat) is gone: the launcher's stall timeout, and
     // then some.
     let mut liveness = Liveness::new(&bus)?;
@@ -244,17 +277,10 @@ fn main() -> anyhow::Result<()> {
         let mut busy = false;
         // End markers first: what was sent before them is queued, and is read below.
         let mut smoothed_ending = false;
-        if let Some((rows, end)) = &smoothed {
-            rows.clear_wakeups();
-            end.clear_wakeups();
+        if let Some((_, end)) = &smoothed {
             smoothed_ending = !smoothed_done && end.try_receive()?.is_some();
         }
         if let Some(sp) = &sp {
-            sp.gap.clear_wakeups();
-            sp.chunks.clear_wakeups();
-            sp.gap_end.clear_wakeups();
-            sp.gap_mark.clear_wakeups();
-            sp.chunks_end.clear_wakeups();
             let gaps_ending = !gaps_done && sp.gap_end.try_receive()?.is_some();
             let chunks_ending = !chunks_done && sp.chunks_end.try_receive()?.is_some();
             while let Some(e) = sp.gap.try_receive()? {
@@ -315,6 +341,9 @@ fn main() -> anyhow::Result<()> {
             f.take(&batch, state)?;
             if k > 0 {
                 continue;
+            }
+            if let (Some(c), Some(row)) = (&mut cadence, f.rows.last()) {
+                c.arrived(row.estimate.time.ns(), wall_ns());
             }
             for row in &f.rows {
                 last = Some(row.estimate.time.ns());
@@ -408,9 +437,17 @@ fn main() -> anyhow::Result<()> {
         if finished {
             break;
         }
+        // The wake-ups are consumed here, once the rows they brought are in (the receipts
+        // logged): then the queues are drained again before any wait.
+        busy |= clear_wakeups(&ports, smoothed.as_ref(), sp.as_ref());
         if !busy {
             // The longest an idle node sleeps without a wake-up (they can be lost harmlessly).
-            ws.wait(Duration::from_millis(10))?;
+            let due = cadence.as_ref().and_then(Cadence::next_due);
+            if ws.wait_due(Duration::from_millis(10), due)?
+                && let Some(c) = &mut cadence
+            {
+                c.late();
+            }
         }
     }
     drop(attached);
