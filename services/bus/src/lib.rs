@@ -197,6 +197,10 @@ static WAITS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0
 /// sleep's overshoot (~100 µs) to every hop of the pipeline.
 pub struct WaitSet(iceoryx2::waitset::WaitSet<ipc::Service>);
 
+/// In [`WaitSet::wait_due`]'s poll, the wake-ups are looked at once in this many passes (the
+/// other inputs', such as an end of stream, which `ready` does not cover).
+const WAKEUP_POLL_EVERY: u32 = 8;
+
 /// Keeps a receiver attached to a [`WaitSet`].
 pub type WaitGuard<'w, 'a> = iceoryx2::waitset::WaitSetGuard<'w, 'a, ipc::Service>;
 
@@ -229,7 +233,16 @@ impl WaitSet {
     /// ms, which no wake-up ends (epoll waits in whole ms), so the schedule is late
     /// ([`cadence::Cadence::late`]); a node that only learned from what it saw would otherwise
     /// keep sleeping past its messages, each seen late and confirming the late schedule.
-    pub fn wait_due(&self, timeout: Duration, due: Option<cadence::Due>) -> Result<bool, BusError> {
+    ///
+    /// `ready` says whether the awaited message is queued (the receivers'
+    /// [`Receiver::has_data`]): the poll reads the queues themselves, which hold a message
+    /// before its sender has sent the wake-up, and looks at the wake-ups only every few passes.
+    pub fn wait_due(
+        &self,
+        timeout: Duration,
+        due: Option<cadence::Due>,
+        ready: impl Fn() -> bool,
+    ) -> Result<bool, BusError> {
         let Some(due) = due else {
             return self.wait(timeout).map(|()| false);
         };
@@ -255,12 +268,16 @@ impl WaitSet {
         }
         // One wait for the receivers (`WAITS` counts it once), however many polls it takes.
         WAITS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let mut first = true;
+        let mut passes = 0u32;
         while latency_log::wall_ns() < due.until {
-            if self.woken_within(Duration::ZERO)? {
-                return Ok(slept && first);
+            // An epoll is a system call, a queue's look a few loads of shared memory.
+            if ready()
+                || (passes.is_multiple_of(WAKEUP_POLL_EVERY)
+                    && self.woken_within(Duration::ZERO)?)
+            {
+                return Ok(slept && passes == 0);
             }
-            first = false;
+            passes += 1;
             // Lets a sender that shares this CPU run (the replay whose message is awaited).
             std::thread::yield_now();
         }
@@ -752,6 +769,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
         stale
     }
 
+    /// Whether a message is queued (one of a publisher the run did not start included:
+    /// [`Receiver::try_receive`] rejects it). For a poll; an error reads as none.
+    pub fn has_data(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
+    }
+
     /// The next message, if one is queued.
     /// A message of a publisher the run did not start is rejected here, counted
     /// ([`membership::foreign_counts`]) and never returned.
@@ -1000,7 +1023,7 @@ mod tests {
 
     /// A wait for a due message ends on a wake-up in its sleep (saying the schedule is on
     /// time) and in its poll; one pending when a sub-ms sleep ends says the schedule is late;
-    /// with nothing sent it polls to the window's end and then blocks its whole timeout. The
+    /// the poll finds a queued message whose wake-up is gone; with nothing sent it polls to the window's end and then blocks its whole timeout. The
     /// margins (seconds against ms) make none of it a matter of speed.
     fn wait_due_wakes_and_blocks(
         p: &RunPrefix,
@@ -1029,7 +1052,11 @@ mod tests {
         // Sent before a wait whose poll starts in 5 s: the sleep ends on it.
         tx.send(sample(10)).unwrap();
         let started = Instant::now();
-        assert!(!ws.wait_due(long, window(5000, 6000)).unwrap(), "on time");
+        assert!(
+            !ws.wait_due(long, window(5000, 6000), || rx.has_data())
+                .unwrap(),
+            "on time"
+        );
         assert!(
             started.elapsed() < Duration::from_millis(2500),
             "slept through it"
@@ -1043,7 +1070,10 @@ mod tests {
             at: due,
             until: due + 1_000_000_000,
         });
-        assert!(ws.wait_due(long, late).unwrap(), "the schedule is late");
+        assert!(
+            ws.wait_due(long, late, || rx.has_data()).unwrap(),
+            "the schedule is late"
+        );
         received(11);
         // Sent 50 ms into a 5 s poll, by a second producer (ports stay on their thread).
         let prefix = p.clone();
@@ -1063,7 +1093,9 @@ mod tests {
         rx.wait_for_publishers(2, long).unwrap();
         let _ = ready_tx.send(());
         let started = Instant::now();
-        let late = ws.wait_due(long, window(0, 5000)).unwrap();
+        let late = ws
+            .wait_due(long, window(0, 5000), || rx.has_data())
+            .unwrap();
         assert!(!late, "came during the poll");
         assert!(
             started.elapsed() < Duration::from_millis(2500),
@@ -1071,10 +1103,23 @@ mod tests {
         );
         assert_eq!(sender.join().unwrap().unwrap(), 1);
         received(12);
+        // Queued with its wake-up already consumed: the poll finds it in the queue itself.
+        tx.send(sample(13)).unwrap();
+        let _ = rx.data.try_wait(|_| {});
+        let started = Instant::now();
+        assert!(
+            !ws.wait_due(long, window(0, 5000), || rx.has_data())
+                .unwrap()
+        );
+        assert!(
+            started.elapsed() < Duration::from_millis(2500),
+            "the queue was not polled"
+        );
+        received(13);
         // Nothing sent: the poll ends with its window, then the wait blocks.
         let short = Duration::from_millis(200);
         let started = Instant::now();
-        assert!(!ws.wait_due(short, window(0, 20)).unwrap());
+        assert!(!ws.wait_due(short, window(0, 20), || rx.has_data()).unwrap());
         assert!(started.elapsed() >= short, "no block after the poll");
         rx.clear_wakeups();
         assert_eq!(rx.try_receive().unwrap(), None);

@@ -129,6 +129,12 @@ impl SensorInputs {
         Ok(busy)
     }
 
+    /// Whether a gyro sample or a star watermark is queued: what a paced filter awaits
+    /// ([`crate::WaitSet::wait_due`]'s `ready`).
+    pub fn has_data(&self) -> bool {
+        self.gyro.has_data() || self.star_mark.has_data()
+    }
+
     /// Consumes the pending wake-ups of all five (before draining their queues); whether
     /// any were ([`crate::Receiver::clear_wakeups`]).
     pub fn clear_wakeups(&self) -> bool {

@@ -186,7 +186,12 @@ fn run<const C: usize>(
             node.report_unused_stars();
             break;
         }
-        if !busy && !produced && ws.wait_due(IDLE_WAIT, state.next_due(node.pending() > 0))? {
+        if !busy
+            && !produced
+            && ws.wait_due(IDLE_WAIT, state.next_due(node.pending() > 0), || {
+                p.inputs.has_data()
+            })?
+        {
             state.late();
         }
     }

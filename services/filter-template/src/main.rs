@@ -195,7 +195,7 @@ fn main() -> anyhow::Result<()> {
             let due = cadence
                 .as_ref()
                 .and_then(|c| c.next_input(merger.pending_gyro() > 0));
-            if ws.wait_due(Duration::from_millis(10), due)?
+            if ws.wait_due(Duration::from_millis(10), due, || inputs.has_data())?
                 && let Some(c) = &mut cadence
             {
                 c.late();

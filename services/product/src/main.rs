@@ -443,8 +443,9 @@ fn main() -> anyhow::Result<()> {
         if !busy {
             // The longest an idle node sleeps without a wake-up (they can be lost harmlessly).
             let due = cadence.as_ref().and_then(Cadence::next_due);
-            if ws.wait_due(Duration::from_millis(10), due)?
-                && let Some(c) = &mut cadence
+            if ws.wait_due(Duration::from_millis(10), due, || {
+                ports.first().is_some_and(|p| p.rx.has_data())
+            })? && let Some(c) = &mut cadence
             {
                 c.late();
             }
