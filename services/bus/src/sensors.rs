@@ -185,6 +185,11 @@ impl FeedState {
         self.cadence.as_ref()?.next_input(waiting)
     }
 
+    /// Whether the run is paced (its inputs come on a schedule, [`Cadence`]).
+    pub fn paced(&self) -> bool {
+        self.cadence.is_some()
+    }
+
     /// Both streams have ended.
     pub fn ended(&self) -> bool {
         self.gyro_done && self.star_done

@@ -162,6 +162,11 @@ fn run<const C: usize>(
                 log = None;
             }
         }
+        if state.paced() && !estimates.is_empty() {
+            // The product may be waiting for this CPU to read what was just sent: the rest of
+            // the pass (the wake-ups, the smoother) is off the quicklook's path and can wait.
+            std::thread::yield_now();
+        }
         // Consumed now, off the estimates' path; then the queues are drained again before
         // any wait.
         busy |= p.inputs.clear_wakeups();
