@@ -1023,8 +1023,9 @@ mod tests {
 
     /// A wait for a due message ends on a wake-up in its sleep (saying the schedule is on
     /// time) and in its poll; one pending when a sub-ms sleep ends says the schedule is late;
-    /// the poll finds a queued message whose wake-up is gone; with nothing sent it polls to the window's end and then blocks its whole timeout. The
-    /// margins (seconds against ms) make none of it a matter of speed.
+    /// the poll finds a queued message whose wake-up is gone; with nothing sent it polls to
+    /// the window's end and then blocks its whole timeout. The margins (seconds against ms)
+    /// make none of it a matter of speed.
     fn wait_due_wakes_and_blocks(
         p: &RunPrefix,
         ws: &WaitSet,
