@@ -255,9 +255,20 @@ fn cpus_allowed(pid: &str) -> String {
         .unwrap_or_default()
 }
 
+/// The scheduler slice of a process's main thread, ns (`se.slice` of `/proc/<pid>/sched`; none
+/// on a kernel before 6.6).
+fn slice_of(pid: &str) -> Option<u64> {
+    std::fs::read_to_string(format!("/proc/{pid}/sched"))
+        .ok()?
+        .lines()
+        .find(|l| l.starts_with("se.slice"))
+        .and_then(|l| l.rsplit(':').next())
+        .and_then(|v| v.trim().parse().ok())
+}
+
 /// `--cpus 0` puts the launcher and each of the six nodes on CPU 0 (their affinity, read while
 /// they run); a list the machine cannot honour is refused, naming `--cpus`, before any node
-/// starts.
+/// starts. Paced, every node runs with the short scheduler slice (`padstream_bus::sched`).
 #[test]
 fn cpus_pins_the_launcher_and_every_node() {
     let tmp = tempfile::tempdir().unwrap();
@@ -276,6 +287,7 @@ fn cpus_pins_the_launcher_and_every_node() {
         .map(str::to_string)
         .collect();
     let affinity: Vec<String> = nodes.iter().map(|p| cpus_allowed(p)).collect();
+    let slices: Vec<Option<u64>> = nodes.iter().map(|p| slice_of(p)).collect();
     let launcher_affinity = cpus_allowed(&pid.to_string());
     Command::new("kill")
         .args(["-INT", &pid.to_string()])
@@ -285,6 +297,15 @@ fn cpus_pins_the_launcher_and_every_node() {
     assert_eq!(nodes.len(), 6, "{nodes:?}");
     assert_eq!(launcher_affinity, "0");
     assert!(affinity.iter().all(|a| a == "0"), "{affinity:?}");
+    if slice_of(&std::process::id().to_string()).is_some() {
+        assert!(
+            // 100 µs: `PACED_SLICE_NS` of services/bus/src/sched.rs.
+            slices.iter().all(|s| *s == Some(100_000)),
+            "{slices:?}"
+        );
+    } else {
+        eprintln!("this kernel shows no se.slice: the nodes' slices were not checked");
+    }
 
     for (cpus, why) in [("4095", "--cpus"), ("2-1", "backwards"), ("one", "`one`")] {
         let o = padstream(&[

@@ -69,8 +69,16 @@ impl NodeArgs {
         let name = self.name_or(kind);
         crate::init_logging();
         die_with_launcher()?;
-        tight_timers();
+        crate::sched::tight_timers();
         let launch = self.load_launch()?;
+        // Before the node starts its threads, which inherit it.
+        if matches!(
+            speed(self.speed.as_deref(), launch.speed),
+            Ok(padstream::launch::Speed::Factor(_))
+        ) && let Err(e) = crate::sched::short_slice()
+        {
+            tracing::warn!("asking for a short scheduler slice: {e}; only latency suffers");
+        }
         let prefix =
             padstream_messages::topics::RunPrefix::new(&self.prefix).map_err(|e| e.to_string())?;
         let health = crate::Health::start(&prefix, name);
@@ -110,19 +118,6 @@ pub use padstream::nodes::supervision::LAUNCHER_PID_ENV;
 /// node whose launcher died before that was armed finds its parent changed and stops. Without
 /// this an orphaned pipeline ran on for minutes and then panicked on a broken pipe. A node
 /// started by hand (no [`LAUNCHER_PID_ENV`]) has no launcher to follow.
-/// Timer slack of the node's threads (inherited by those it starts), ns. The default 50 µs
-/// lets the kernel defer a wake-up to batch it with others, and every wait of the pipeline —
-/// a replay's sleep to a sample's due time, a node's bounded wait for its inputs — is on the
-/// path of the quicklook latency.
-const TIMER_SLACK_NS: std::os::raw::c_ulong = 1_000;
-
-fn tight_timers() {
-    if let Err(e) = nix::sys::prctl::set_timerslack(TIMER_SLACK_NS) {
-        // Only latency suffers: say so and go on.
-        tracing::warn!("setting the timer slack: {e}");
-    }
-}
-
 fn die_with_launcher() -> Result<(), String> {
     let Ok(expected) = std::env::var(LAUNCHER_PID_ENV) else {
         return Ok(());

@@ -15,6 +15,7 @@ pub mod latency_log;
 pub mod membership;
 pub mod replay;
 pub mod rpc;
+pub mod sched;
 pub mod sensors;
 
 pub use health::Health;
