@@ -207,3 +207,25 @@ fn axis_slew_rate_about_its_axis() {
         assert!(w <= 500.0 + 223.5, "t = {t}: {w}");
     }
 }
+
+/// Every scenario's facts simulated without the gyros (the star replay's and the product's
+/// load) are the whole simulation's, bit for bit: star frames with their dropouts and QUEST
+/// solutions, truth attitude, epochs, starless intervals, QUEST's counts and the gyro
+/// package's switches. Exact equality: the same operations on the same random streams.
+/// The first 900 s of each (a star-vector scenario solves QUEST at every frame), or the whole
+/// of one whose events lie later (the gyro package's).
+#[test]
+fn facts_without_the_gyros_are_the_whole_simulation_s() {
+    use padstream::sim::SimFacts;
+    for path in scenario_files() {
+        let whole_run = Scenario::from_file(&path).unwrap();
+        let mut s = whole_run.clone();
+        s.duration = s.duration.min(900.0);
+        let config = s.sim_config().or_else(|_| whole_run.sim_config()).unwrap();
+        let whole = SimFacts::of(&Simulation::new(config.clone()).collect_all());
+        let facts = Simulation::new(config).collect_facts();
+        assert!(!facts.stars.is_empty(), "{}", path.display());
+        assert_eq!(facts.gyro_epochs.len(), facts.truth_attitude.len());
+        assert_eq!(facts, whole, "{}", path.display());
+    }
+}

@@ -31,7 +31,7 @@ use crate::offline::GapSettings;
 use crate::offline::{DetectedGap, SpliceSettings};
 use crate::offline::{ProductRow, Source as RowSource};
 use crate::scenario::{Scenario, ScenarioError};
-use crate::sim::{SimData, Simulation};
+use crate::sim::{SimData, SimFacts, Simulation};
 use crate::time::calendar::epoch_label;
 use padstream_messages::wire::gap_kind;
 
@@ -107,6 +107,19 @@ fn scenario_file(launch: &Launch, path: &Path) -> Result<Scenario, RunError> {
 /// files are handled by the launch file's policy and reported by [`load_source_reported`].
 pub fn load_source(launch: &Launch) -> Result<(SimData, String), RunError> {
     load_source_reported(launch).map(|(d, e, _)| (d, e))
+}
+
+/// What a node that sends or checks only the star frames and the truth needs of a launch
+/// file's source ([`SimFacts`]), with what reading each telemetry file found: a scenario is
+/// simulated without its gyro measurements, files and recordings are read as
+/// [`load_source_reported`] reads them.
+pub fn load_source_facts(launch: &Launch) -> Result<(SimFacts, Vec<InputReport>), RunError> {
+    if let Source::Scenario(path) = &launch.source {
+        let s = scenario_file(launch, path)?;
+        return Ok((Simulation::new(s.sim_config()?).collect_facts(), Vec::new()));
+    }
+    let (data, _, inputs) = load_source_reported(launch)?;
+    Ok((SimFacts::of(&data), inputs))
 }
 
 /// [`load_source`] with what reading each telemetry file found (none for a scenario).

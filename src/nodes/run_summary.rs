@@ -18,7 +18,7 @@ use crate::metrics::{Accumulator, Metrics, in_gaps};
 pub use crate::nodes::product_assembly::GapBounds;
 use crate::nodes::product_assembly::GapSummary;
 use crate::offline::{ProductRow, Source as RowSource};
-use crate::sim::SimData;
+use crate::sim::{SimData, SimFacts};
 use crate::telemetry::StarlessInterval;
 use crate::time::MissionTime;
 use crate::units::ARCSEC;
@@ -57,6 +57,21 @@ impl SourceFacts {
             starless: data.starless.clone(),
             truth: data.truth.iter().map(|t| (t.time, t.attitude)).collect(),
             epochs: data.gyro.iter().map(|g| g.time.ns()).collect(),
+        }
+    }
+
+    /// The facts of a source loaded without its gyro measurements
+    /// ([`crate::nodes::one_process::load_source_facts`]), whose files' reading found `inputs`.
+    pub fn of_sim_facts(facts: SimFacts, inputs: Vec<InputReport>) -> SourceFacts {
+        SourceFacts {
+            gyro_samples: facts.gyro_epochs.len(),
+            star_frames: facts.stars.len(),
+            quest: serde_json::to_value(facts.quest).unwrap_or_default(),
+            gyro_switches: serde_json::to_value(&facts.gyro_switches).unwrap_or_default(),
+            inputs,
+            starless: facts.starless,
+            truth: facts.truth_attitude,
+            epochs: facts.gyro_epochs.iter().map(|t| t.ns()).collect(),
         }
     }
 }

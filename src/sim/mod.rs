@@ -20,6 +20,7 @@ use padstream_messages::GyroStatus;
 use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
 
+use crate::attitude::Quat;
 use crate::sensors::gyro_geometry::{AxesSample, AxisSwitch, Mounting, SwitchLog};
 use crate::sensors::gyro_model::{GyroCalibration, GyroNoise};
 use crate::sensors::star_vectors::{SolveCounts, StarVectorFrame, solve};
@@ -167,6 +168,44 @@ pub struct SimData {
     pub gyro_switches: Vec<AxisSwitch>,
 }
 
+/// A simulated run without its gyro measurements: what a node needs that sends or checks only
+/// the star frames and the truth attitude (the star replay, the product's summary). Without
+/// the gyros it costs a fraction of [`SimData`]: the quadrature of the true rate into each
+/// sample's increment is most of an epoch's work. The same run's [`SimData`] holds the same
+/// values ([`SimFacts::of`]), bit for bit.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SimFacts {
+    /// The gyro epochs (the start of each sample's interval), in order.
+    pub gyro_epochs: Vec<MissionTime>,
+    /// The first gyro sample's interval, ns (none without samples).
+    pub first_interval_ns: Option<i64>,
+    /// Truth attitude (inertial → body) at each gyro epoch; empty for a source without truth.
+    pub truth_attitude: Vec<(MissionTime, Quat)>,
+    /// Star frames that were sent (valid and blind).
+    pub stars: Vec<StarFrame>,
+    /// The imposed starless intervals.
+    pub starless: Vec<StarlessInterval>,
+    /// What QUEST made of the star vectors (star-vector sources only).
+    pub quest: Option<SolveCounts>,
+    /// Every change of the gyros in use (gyro-package sources only).
+    pub gyro_switches: Vec<AxisSwitch>,
+}
+
+impl SimFacts {
+    /// The facts of a whole run (simulated or read from files).
+    pub fn of(data: &SimData) -> SimFacts {
+        SimFacts {
+            gyro_epochs: data.gyro.iter().map(|g| g.time).collect(),
+            first_interval_ns: data.gyro.first().map(|g| g.interval_ns),
+            truth_attitude: data.truth.iter().map(|t| (t.time, t.attitude)).collect(),
+            stars: data.stars.clone(),
+            starless: data.starless.clone(),
+            quest: data.quest,
+            gyro_switches: data.gyro_switches.clone(),
+        }
+    }
+}
+
 /// An iterator over the epochs of a scenario.
 #[derive(Debug, Clone)]
 pub struct Simulation {
@@ -277,6 +316,87 @@ impl Simulation {
     }
 }
 
+impl Simulation {
+    /// Runs the simulation into memory without its gyro measurements ([`SimFacts`]). A gyro
+    /// package's switches come from its measurements, so such a run is simulated whole.
+    pub fn collect_facts(self) -> SimFacts {
+        if self.axes.is_some() {
+            return SimFacts::of(&self.collect_all());
+        }
+        let n = self.epochs as usize;
+        let mut facts = SimFacts {
+            gyro_epochs: Vec::with_capacity(n),
+            first_interval_ns: (n > 0).then_some(self.gyro_period_ns),
+            truth_attitude: Vec::with_capacity(n),
+            starless: self.starless.clone(),
+            ..SimFacts::default()
+        };
+        let mut sim = self;
+        while sim.k < sim.epochs {
+            let (t, t_next) = sim.epoch_bounds();
+            facts.gyro_epochs.push(t);
+            facts
+                .truth_attitude
+                .push((t, sim.truth.attitude(t.as_secs_f64())));
+            // The star generators draw from their own random streams, so leaving the gyro's
+            // draws out changes none of theirs.
+            let (star, _, _) = sim.star_epoch(t_next);
+            facts.stars.extend(star);
+            sim.k += 1;
+        }
+        facts.quest = sim.star_vectors.map(|v| v.2);
+        facts
+    }
+
+    /// The gyro epoch `k` and the end of its interval.
+    fn epoch_bounds(&self) -> (MissionTime, MissionTime) {
+        let t = MissionTime(self.k as i64 * self.gyro_period_ns);
+        (t, t.plus_ns(self.gyro_period_ns))
+    }
+
+    /// The star frame due before `t_next`, if any: the frame, the time of one that dropped
+    /// out, the star vectors it was solved from.
+    fn star_epoch(
+        &mut self,
+        t_next: MissionTime,
+    ) -> (
+        Option<StarFrame>,
+        Option<MissionTime>,
+        Option<StarVectorFrame>,
+    ) {
+        let (mut star, mut dropped_star, mut star_vectors) = (None, None, None);
+        if self.next_star_ns < t_next.ns() && self.next_star_ns < self.duration_ns {
+            let ts = MissionTime(self.next_star_ns);
+            let q = self.truth.attitude(ts.as_secs_f64());
+            star = self.star.frame(ts, &q);
+            if star.is_none() {
+                dropped_star = Some(ts);
+            }
+            // The attitude generator still decides dropouts and blindness (and draws its
+            // noise: common random numbers); the tracker replaces the attitude by QUEST's.
+            if let (Some(frame), Some((model, rng, counts))) = (&mut star, &mut self.star_vectors) {
+                let status = frame.status();
+                let v = StarVectorFrame {
+                    time: ts,
+                    seq: frame.seq,
+                    status,
+                    stars: if status.is_valid() {
+                        model.tracker.observe(&model.catalog, &q, rng)
+                    } else {
+                        Vec::new()
+                    },
+                };
+                let (solved, how) = solve(&v);
+                counts.add(how);
+                *frame = solved;
+                star_vectors = Some(v);
+            }
+            self.next_star_ns += self.star_period_ns;
+        }
+        (star, dropped_star, star_vectors)
+    }
+}
+
 impl Iterator for Simulation {
     type Item = Epoch;
 
@@ -284,8 +404,7 @@ impl Iterator for Simulation {
         if self.k >= self.epochs {
             return None;
         }
-        let t = MissionTime(self.k as i64 * self.gyro_period_ns);
-        let t_next = t.plus_ns(self.gyro_period_ns);
+        let (t, t_next) = self.epoch_bounds();
         let (t0, t1) = (t.as_secs_f64(), t_next.as_secs_f64());
         let dt = self.gyro_period_ns as f64 * 1e-9;
 
@@ -336,35 +455,7 @@ impl Iterator for Simulation {
             body_rate_rad_s: self.truth.body_rate(t0),
             bias_rad_s: truth_bias,
         };
-        let (mut star, mut dropped_star, mut star_vectors) = (None, None, None);
-        if self.next_star_ns < t_next.ns() && self.next_star_ns < self.duration_ns {
-            let ts = MissionTime(self.next_star_ns);
-            let q = self.truth.attitude(ts.as_secs_f64());
-            star = self.star.frame(ts, &q);
-            if star.is_none() {
-                dropped_star = Some(ts);
-            }
-            // The attitude generator still decides dropouts and blindness (and draws its
-            // noise: common random numbers); the tracker replaces the attitude by QUEST's.
-            if let (Some(frame), Some((model, rng, counts))) = (&mut star, &mut self.star_vectors) {
-                let status = frame.status();
-                let v = StarVectorFrame {
-                    time: ts,
-                    seq: frame.seq,
-                    status,
-                    stars: if status.is_valid() {
-                        model.tracker.observe(&model.catalog, &q, rng)
-                    } else {
-                        Vec::new()
-                    },
-                };
-                let (solved, how) = solve(&v);
-                counts.add(how);
-                *frame = solved;
-                star_vectors = Some(v);
-            }
-            self.next_star_ns += self.star_period_ns;
-        }
+        let (star, dropped_star, star_vectors) = self.star_epoch(t_next);
         self.k += 1;
         Some(Epoch {
             truth,

@@ -19,7 +19,7 @@ pub mod sched;
 pub mod sensors;
 
 pub use health::Health;
-pub use replay::{ReplaySettings, Replayed, replay, replay_node};
+pub use replay::{Pick, ReplaySettings, Replayed, replay, replay_node};
 
 use std::fmt::Debug;
 use std::time::{Duration, Instant};

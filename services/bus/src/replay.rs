@@ -191,6 +191,16 @@ pub fn replay<T: Replayed>(
     Ok(report)
 }
 
+/// What a replay node sends of its run's telemetry.
+#[derive(Debug, Clone, Copy)]
+pub enum Pick<T> {
+    /// Messages of the gyro measurements: the whole source is loaded.
+    Whole(fn(&padstream::sim::SimData) -> Vec<T>),
+    /// Messages of what [`padstream::sim::SimFacts`] holds (the star frames): a scenario is
+    /// simulated without its gyros, at a fraction of the cost.
+    Facts(fn(&padstream::sim::SimFacts) -> Vec<T>),
+}
+
 #[derive(clap::Parser)]
 struct ReplayCli {
     #[command(flatten)]
@@ -198,7 +208,7 @@ struct ReplayCli {
 }
 
 /// A whole replay node: parses the command line, loads the run's telemetry, publishes
-/// `pick(telemetry)` on `topic` paced by mission time (with watermarks on
+/// what `pick` takes of the telemetry on `topic`, paced by mission time (with watermarks on
 /// `<stream>/watermark` if `watermarks`), ends it on `<stream>/end`, and prints the counters
 /// line. A recording source is replayed with `recorded(recording)`: the messages as recorded.
 /// The gyro and star replays are this with their own topic and messages.
@@ -207,7 +217,7 @@ pub fn replay_node<T: Replayed>(
     topic: Topic,
     stream: Stream,
     buffer: usize,
-    pick: fn(&padstream::sim::SimData) -> Vec<T>,
+    pick: Pick<T>,
     recorded: fn(&padstream::formats::recording::Recording) -> Vec<T>,
     watermarks: bool,
 ) -> Result<(), String> {
@@ -240,12 +250,20 @@ pub fn replay_node<T: Replayed>(
             let first = r.gyro().first().map(|g| (g.time_ns, g.interval_ns));
             (recorded(&r), first)
         }
-        _ => {
-            let (source, _) = padstream::nodes::one_process::load_source(&launch)
-                .map_err(|e| format!("loading the run's telemetry: {e}"))?;
-            let first = source.gyro.first().map(|g| (g.time.ns(), g.interval_ns));
-            (pick(&source), first)
-        }
+        _ => match pick {
+            Pick::Whole(pick) => {
+                let (source, _) = padstream::nodes::one_process::load_source(&launch)
+                    .map_err(|e| format!("loading the run's telemetry: {e}"))?;
+                let first = source.gyro.first().map(|g| (g.time.ns(), g.interval_ns));
+                (pick(&source), first)
+            }
+            Pick::Facts(pick) => {
+                let (facts, _) = padstream::nodes::one_process::load_source_facts(&launch)
+                    .map_err(|e| format!("loading the run's telemetry: {e}"))?;
+                let first = facts.gyro_epochs.first().map(|t| t.ns());
+                (pick(&facts), first.zip(facts.first_interval_ns))
+            }
+        },
     };
     let settings = ReplaySettings {
         speed,

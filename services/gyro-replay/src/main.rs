@@ -11,13 +11,13 @@ fn main() -> anyhow::Result<()> {
         Topic::Gyro,
         Stream::Gyro,
         qos::GYRO_BUFFER,
-        |d| {
+        padstream_bus::Pick::Whole(|d| {
             // A gyro package's changes of the gyros in use are this node's to report.
             for s in &d.gyro_switches {
                 tracing::warn!("gyro axes in use changed: {s}");
             }
             d.gyro.iter().map(gyro_to_wire).collect()
-        },
+        }),
         padstream::formats::recording::Recording::gyro,
         false,
     )

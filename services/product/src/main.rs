@@ -19,7 +19,7 @@ use padstream::launch::NodeKind;
 use padstream::nodes::filter_intake::FilterIntake;
 use padstream::nodes::filter_stream::{FilterStream, StreamState};
 use padstream::nodes::message_conversions::estimate_from_wire;
-use padstream::nodes::one_process::{launch_tuning, load_source_reported, source_epoch};
+use padstream::nodes::one_process::{launch_tuning, load_source_facts, source_epoch};
 use padstream::nodes::product_assembly::{ProductAssembler, SegmentBuilder};
 use padstream::nodes::product_files::ProductFiles;
 use padstream::nodes::run_outputs::GAPS_FILE;
@@ -124,8 +124,8 @@ fn main() -> anyhow::Result<()> {
     quiet.input.owned = padstream::formats::validation::FilesOwned::Nothing;
     bus.health().busy(true);
     let facts = {
-        let (data, _, inputs) = load_source_reported(&quiet)?;
-        SourceFacts::of(&data, inputs)
+        let (facts, inputs) = load_source_facts(&quiet)?;
+        SourceFacts::of_sim_facts(facts, inputs)
     };
     bus.health().busy(false);
     let smoothes = launch.smoothes();

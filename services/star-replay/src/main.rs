@@ -13,7 +13,7 @@ fn main() -> anyhow::Result<()> {
         Topic::Star,
         Stream::Star,
         qos::STAR_BUFFER,
-        |d| d.stars.iter().map(star_to_wire).collect(),
+        padstream_bus::Pick::Facts(|f| f.stars.iter().map(star_to_wire).collect()),
         padstream::formats::recording::Recording::stars,
         true,
     )
