@@ -48,16 +48,7 @@ pub struct SourceFacts {
 impl SourceFacts {
     /// The facts of `data`, whose files' reading found `inputs`.
     pub fn of(data: &SimData, inputs: Vec<InputReport>) -> SourceFacts {
-        SourceFacts {
-            gyro_samples: data.gyro.len(),
-            star_frames: data.stars.len(),
-            quest: serde_json::to_value(data.quest).unwrap_or_default(),
-            gyro_switches: serde_json::to_value(&data.gyro_switches).unwrap_or_default(),
-            inputs,
-            starless: data.starless.clone(),
-            truth: data.truth.iter().map(|t| (t.time, t.attitude)).collect(),
-            epochs: data.gyro.iter().map(|g| g.time.ns()).collect(),
-        }
+        Self::of_sim_facts(SimFacts::of(data), inputs)
     }
 
     /// The facts of a source loaded without its gyro measurements
