@@ -228,13 +228,13 @@ impl WaitSet {
     /// As [`WaitSet::wait`], for a node that expects a message at `due` (its inputs'
     /// [`cadence::Cadence`]): sleeps only until `due.from`, then polls (`ready`, and the
     /// wake-ups) without sleeping until a message is there or `due.until` has passed, so that
-    /// its CPU is running when the
-    /// message is sent (see [`cadence`] for why); after that, or without a due time, it blocks
-    /// as `wait` does. The caller polls its receivers either way. Returns whether a message
-    /// or wake-up was already there when the poll began: it came during the sleep's last fraction of a
-    /// ms, which no wake-up ends (epoll waits in whole ms), so the schedule is late
-    /// ([`cadence::Cadence::late`]); a node that only learned from what it saw would otherwise
-    /// keep sleeping past its messages, each seen late and confirming the late schedule.
+    /// its CPU is running when the message is sent (see [`cadence`] for why); after that, or
+    /// without a due time, it blocks as `wait` does. The caller polls its receivers either way.
+    /// Returns whether a message or wake-up was already there when the poll began: it came
+    /// during the sleep's last fraction of a ms, which no wake-up ends (epoll waits in whole
+    /// ms), so the schedule is late ([`cadence::Cadence::late`]); a node that only learned from
+    /// what it saw would otherwise keep sleeping past its messages, each seen late and
+    /// confirming the late schedule.
     ///
     /// `ready` says whether the awaited message is queued (the receivers'
     /// [`Receiver::has_data`]): the poll reads the queues themselves, which hold a message

@@ -94,14 +94,24 @@ mod tests {
             .and_then(|v| v.trim().parse().ok())
     }
 
-    /// The slice is the thread's and its new threads', not its creator's, and the nice value
-    /// is kept. A kernel without per-task slices (before 6.12) shows none: the test says so
-    /// and checks only that the request was taken.
+    /// The slice is the thread's and its new threads', not its creator's, and the thread's
+    /// nice value (raised to 3 first, which needs no privilege) is kept. A kernel without
+    /// per-task slices (before 6.12) shows none: the test says so and checks only that the
+    /// request was taken and the nice value kept.
     #[test]
     fn a_short_slice_is_the_calling_thread_s_and_its_children_s() {
         let before = slice_of_this_thread();
-        let nice = nice_now().expect("nice");
-        let (mine, child, nice_after) = std::thread::spawn(|| {
+        let nice = 3;
+        let (mine, child, nice_after) = std::thread::spawn(move || {
+            // `/proc/thread-self` is `<pid>/task/<tid>`; renice of a tid changes that thread.
+            let me = std::fs::read_link("/proc/thread-self").expect("thread-self");
+            let tid = me.file_name().expect("tid").to_string_lossy().into_owned();
+            let reniced = std::process::Command::new("renice")
+                .args(["-n", &nice.to_string(), "-p", &tid])
+                .output()
+                .expect("renice");
+            assert!(reniced.status.success(), "{reniced:?}");
+            assert_eq!(nice_now().expect("nice"), nice, "reniced");
             short_slice().expect("sched_setattr");
             let child = std::thread::spawn(slice_of_this_thread)
                 .join()
