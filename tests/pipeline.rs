@@ -326,6 +326,65 @@ fn cpus_pins_the_launcher_and_every_node() {
     );
 }
 
+/// A paced `launch --latency` names the host's threads that took CPU beside it: a shell
+/// spinning through the run is listed with the CPU it took then, the launcher (and so its
+/// nodes) is not.
+#[test]
+fn a_latency_report_names_the_threads_beside_the_pipeline() {
+    let tmp = tempfile::tempdir().unwrap();
+    // launch/latency.toml shortened to 30 s of mission time (the first 10 s are not measured).
+    let scenario = std::fs::canonicalize("launch/scenarios/nominal.toml").unwrap();
+    let text = std::fs::read_to_string("launch/latency.toml")
+        .unwrap()
+        .replace("duration = 300.0", "duration = 30.0")
+        .replace("\"scenarios/nominal.toml\"", &format!("{scenario:?}"));
+    assert!(text.contains("duration = 30.0"), "{text}");
+    let file = tmp.path().join("latency.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = tmp.path().join("out");
+    let mut spinner = Command::new("sh")
+        .args(["-c", "while :; do :; done"])
+        .spawn()
+        .unwrap();
+    let launcher = Command::new(env!("CARGO_BIN_EXE_padstream"))
+        .arg("launch")
+        .arg(&file)
+        .args(["--speed", "4", "--latency", "--out"])
+        .arg(&out)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let launcher_pid = launcher.id();
+    let o = launcher.wait_with_output().unwrap();
+    spinner.kill().unwrap();
+    spinner.wait().unwrap();
+    ok(o);
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("latency.json")).unwrap()).unwrap();
+    let others = &report["other_tasks"];
+    let listed = others["top"].as_array().expect("other_tasks.top");
+    let wall_s = others["wall_s"].as_f64().unwrap();
+    let spun = listed
+        .iter()
+        .find(|t| t["pid"] == spinner.id())
+        .unwrap_or_else(|| panic!("the spinning shell is not listed: {others}"));
+    let spun_s = spun["cpu_ms"].as_f64().unwrap() * 1e-3;
+    // It can run all along on one of two CPUs; a tenth of it is left to it even when the
+    // other tests of this file run beside it.
+    assert!(
+        spun_s > 0.1 * wall_s && spun_s <= 1.01 * wall_s,
+        "{spun}, {wall_s} s"
+    );
+    assert_eq!(spun["name"], "sh");
+    assert!(
+        listed.iter().all(|t| t["pid"] != launcher_pid),
+        "the launcher is listed: {others}"
+    );
+    assert_eq!(others["excluded_root"], launcher_pid);
+}
+
 /// `run --offline` SIGKILLed while it writes the definitive product a block at a time (the
 /// one-day launch rerun into the directory of a good run): the good run's five files stay
 /// byte for byte, what the killed run wrote is only in `*.partial` files, cut short, and no

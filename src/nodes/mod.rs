@@ -27,6 +27,7 @@
 //! - [`offline_run`]: `run --offline`: the product written as the smoother releases it, and
 //!   the run summary.
 //! - [`latency`]: gyro → product latency from the nodes' wall-clock logs.
+//! - [`host_tasks`]: the CPU the host's other threads took while latency was measured.
 //! - [`supervision`]: the launcher's reading of the nodes' health reports: which node is
 //!   stalled, since when, why.
 
@@ -36,6 +37,7 @@ pub mod filter_intake;
 pub mod filter_node;
 pub mod filter_stream;
 pub mod gap_detector;
+pub mod host_tasks;
 pub mod latency;
 pub mod message_conversions;
 pub mod offline_run;

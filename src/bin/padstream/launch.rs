@@ -243,6 +243,11 @@ pub fn run_monitored(args: Args, monitor: &mut dyn Monitor) -> anyhow::Result<()
     let reached_s = |done: &std::sync::atomic::AtomicI64| {
         done.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9
     };
+    // What else ran on the host while the latency was measured (one look of /proc each side).
+    let host_before = args
+        .latency
+        .then(padstream::nodes::host_tasks::Snapshot::take)
+        .flatten();
     // Each attempt runs on a bus prefix of its own: nothing of a failed attempt (a dead
     // node's ports, a message in a queue) can reach the next.
     let ended = loop {
@@ -353,6 +358,16 @@ pub fn run_monitored(args: Args, monitor: &mut dyn Monitor) -> anyhow::Result<()
         }
     };
     bar.finish_and_clear();
+    let host = host_before.and_then(|before| {
+        let after = padstream::nodes::host_tasks::Snapshot::take()?;
+        let others = padstream::nodes::host_tasks::other_tasks(
+            &before,
+            &after,
+            std::process::id(),
+            HOST_TASKS_LISTED,
+        );
+        Some((others, started.elapsed().as_secs_f64()))
+    });
     // How far the product got, for the status line and a failed run's summary.
     let reached_s = done_ns.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9;
     let span_s = mission.map(|(t0, t1)| (t1 - t0) as f64 * 1e-9);
@@ -460,7 +475,7 @@ pub fn run_monitored(args: Args, monitor: &mut dyn Monitor) -> anyhow::Result<()
     let path = commit(&out_dir, &summary)?;
     tracing::info!(summary = %path.display(), "run summary written");
     if args.latency {
-        report_latency(&latency_dir, &out_dir, &nodes_of(&launch))?;
+        report_latency(&latency_dir, &out_dir, &nodes_of(&launch), host.as_ref())?;
     }
     if lost_messages > 0 {
         bail!("{lost_messages} message(s) were dropped or rejected");
@@ -607,12 +622,23 @@ fn nodes_of(launch: &Launch) -> LatencyNodes {
     }
 }
 
+/// The other threads of the host `latency.json` lists (those that took the most CPU); the
+/// first [`HOST_TASKS_PRINTED`] are printed.
+const HOST_TASKS_LISTED: usize = 20;
+const HOST_TASKS_PRINTED: usize = 5;
+
 /// Joins the latency logs, prints the distribution and writes `latency.json`; with the
 /// primary filter's log also the two hops, gyro → filter (the filter's wake-up, merge and
 /// update, up to its send) and filter → product (the product's wake-up), to show which one
 /// the tail is in. The first 10 s of mission time are start-up (connections, a replay ready
-/// late) and left out.
-fn report_latency(dir: &Path, out: &Path, nodes: &LatencyNodes) -> anyhow::Result<()> {
+/// late) and left out. `host`: the CPU the host's other tasks took during the launch (and its
+/// wall time, s), what may have delayed the nodes.
+fn report_latency(
+    dir: &Path,
+    out: &Path,
+    nodes: &LatencyNodes,
+    host: Option<&(padstream::nodes::host_tasks::OtherTasks, f64)>,
+) -> anyhow::Result<()> {
     use padstream::nodes::latency::{LatencyStats, latency_stats, read_log};
     let (Some(gyro), Some(product)) = (&nodes.gyro, &nodes.product) else {
         bail!("--latency needs a gyro-replay and a product node");
@@ -647,6 +673,26 @@ fn report_latency(dir: &Path, out: &Path, nodes: &LatencyNodes) -> anyhow::Resul
                 line(what, &s);
                 json["hops"][key] = serde_json::to_value(s)?;
             }
+        }
+    }
+    match host {
+        Some((others, wall_s)) => {
+            println!(
+                "  other threads of this host, alive at the end: {:.3} s of CPU in {wall_s:.1} s, \
+                 {} threads; the most:",
+                others.cpu_s, others.threads
+            );
+            for t in others.top.iter().take(HOST_TASKS_PRINTED) {
+                println!(
+                    "    {:<20} pid {:>7} tid {:>7}: {:>9.1} ms in {:>7} runs ({:.0} µs a run)",
+                    t.name, t.pid, t.tid, t.cpu_ms, t.runs, t.mean_run_us
+                );
+            }
+            json["other_tasks"] = serde_json::to_value(others)?;
+            json["other_tasks"]["wall_s"] = (*wall_s).into();
+        }
+        None => {
+            println!("  other tasks of this host: not known (no /proc/<pid>/task/<tid>/schedstat)")
         }
     }
     let path = out.join("latency.json");
