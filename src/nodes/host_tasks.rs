@@ -2,13 +2,13 @@
 //! account of every thread (`/proc/<pid>/task/<tid>/schedstat`).
 //!
 //! A paced node that wakes for a sample waits for whatever holds its CPU. A user task is
-//! preempted at once by a node with the shorter slice (the bus crate's `sched` module), but a
-//! kernel thread on a kernel built without preemption (`PREEMPT_NONE`, as on the development
-//! VM) keeps the CPU until it sleeps: its runs are the node's delays. The development VM's
-//! `kdamond.0` (DAMON's page-out scheme) runs for 1–1.5 ms about twice a second; in the runs
-//! where those runs fell on the samples' 100 ms grid they were the 1× quicklook's p99.9 tail
-//! (README, "A sixth session"). The latency report names such tasks, so that a measurement
-//! says what disturbed it.
+//! preempted at once by a waking node with the shorter slice (the bus crate's `sched`
+//! module), but a kernel thread on a kernel built without preemption (`PREEMPT_NONE`, as on
+//! the development VM) keeps the CPU until it sleeps: its runs are the node's delays. The
+//! development VM's `kdamond.0` (DAMON's page-out scheme) runs for 1–1.5 ms about twice a
+//! second; in the runs where those runs fell on the samples' 100 ms grid they were the 1×
+//! quicklook's p99.9 tail (README, "A sixth session"). The latency report names such tasks,
+//! so that a measurement says what disturbed it.
 //!
 //! A thread that ended before the second look is not listed (its account is gone with it);
 //! one that started between the looks counts whole. So a shell's short-lived commands are not
