@@ -327,8 +327,8 @@ fn cpus_pins_the_launcher_and_every_node() {
 }
 
 /// A paced `launch --latency` names the host's threads that took CPU beside it: a shell
-/// spinning through the run is listed with the CPU it took then, the launcher (and so its
-/// nodes) is not.
+/// spinning through the run is listed with the CPU it took then, a shell whose short-lived
+/// commands spin with theirs, the launcher (and so its nodes) is not.
 #[test]
 fn a_latency_report_names_the_threads_beside_the_pipeline() {
     let tmp = tempfile::tempdir().unwrap();
@@ -346,6 +346,14 @@ fn a_latency_report_names_the_threads_beside_the_pipeline() {
         .args(["-c", "while :; do :; done"])
         .spawn()
         .unwrap();
+    // Each command counts to 20 000 (a few ms of CPU) and ends.
+    let mut forker = Command::new("sh")
+        .args([
+            "-c",
+            "while :; do sh -c 'i=0; while [ $i -lt 20000 ]; do i=$((i+1)); done'; done",
+        ])
+        .spawn()
+        .unwrap();
     let launcher = Command::new(env!("CARGO_BIN_EXE_padstream"))
         .arg("launch")
         .arg(&file)
@@ -358,8 +366,10 @@ fn a_latency_report_names_the_threads_beside_the_pipeline() {
         .unwrap();
     let launcher_pid = launcher.id();
     let o = launcher.wait_with_output().unwrap();
-    spinner.kill().unwrap();
-    spinner.wait().unwrap();
+    for child in [&mut spinner, &mut forker] {
+        child.kill().unwrap();
+        child.wait().unwrap();
+    }
     ok(o);
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("latency.json")).unwrap()).unwrap();
@@ -383,6 +393,21 @@ fn a_latency_report_names_the_threads_beside_the_pipeline() {
         "the launcher is listed: {others}"
     );
     assert_eq!(others["excluded_root"], launcher_pid);
+    let reapers = others["reapers"].as_array().expect("other_tasks.reapers");
+    let forked = reapers
+        .iter()
+        .find(|r| r["pid"] == forker.id())
+        .unwrap_or_else(|| panic!("the forking shell's commands are not counted: {others}"));
+    // Its commands share the CPUs with the spinner and the tests beside; in 10 ms steps.
+    let forked_s = forked["cpu_ms"].as_f64().unwrap() * 1e-3;
+    assert!(
+        forked_s > 0.05 * wall_s && forked_s <= 2.0 * wall_s,
+        "{forked}, {wall_s} s"
+    );
+    assert!(
+        reapers.iter().all(|r| r["pid"] != launcher_pid),
+        "the launcher's nodes are counted: {others}"
+    );
 }
 
 /// `run --offline` SIGKILLed while it writes the definitive product a block at a time (the

@@ -11,10 +11,12 @@
 //! so that a measurement says what disturbed it.
 //!
 //! A thread that ended before the second look is not listed (its account is gone with it);
-//! one that started between the looks counts whole. So a shell's short-lived commands are not
-//! seen. `/proc/stat` would count them, but in ticks sampled at the timer interrupt, which
-//! miss most of the nodes' short runs: over a 5-min 1× run it gave the host 11.85 s busy
-//! while the launcher and its nodes alone had taken 13.16 s.
+//! one that started between the looks counts whole. A process that ended is counted in the
+//! one that reaped it (`cutime` and `cstime` of its `stat`, in 10 ms units): a shell's
+//! short-lived commands are the shell's ended children. `/proc/stat` would count every task,
+//! but in ticks sampled at the timer interrupt, which miss most of the nodes' short runs: over
+//! a 5-min 1× run it gave the host 11.85 s busy while the launcher and its nodes alone had
+//! taken 13.16 s.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -39,7 +41,13 @@ pub struct Snapshot {
     threads: HashMap<u32, Account>,
     /// Process id → parent's process id.
     parents: HashMap<u32, u32>,
+    /// Process id → its name and its ended and reaped children's CPU time, ticks.
+    reaped: HashMap<u32, (String, u64)>,
 }
+
+/// The unit of `cutime` and `cstime`: `USER_HZ`, 100 on every architecture the kernel still
+/// builds for, whatever its tick rate (the times themselves are the children's precise ones).
+const MS_PER_TICK: f64 = 10.0;
 
 impl Snapshot {
     /// Reads `/proc`; `None` if this kernel keeps no scheduler accounts (`CONFIG_SCHED_INFO`).
@@ -60,8 +68,9 @@ impl Snapshot {
                 continue;
             };
             let dir = p.path();
-            if let Some(ppid) = read(&dir.join("stat")).as_deref().and_then(parent_of) {
-                s.parents.insert(pid, ppid);
+            if let Some(st) = read(&dir.join("stat")).as_deref().and_then(parse_stat) {
+                s.parents.insert(pid, st.ppid);
+                s.reaped.insert(pid, (st.name, st.children_ticks));
             }
             let Ok(tasks) = std::fs::read_dir(dir.join("task")) else {
                 continue;
@@ -137,6 +146,23 @@ pub struct OtherTasks {
     pub threads: usize,
     /// The ones that took the most CPU, most first.
     pub top: Vec<TaskShare>,
+    /// CPU time of the other processes' children that ended and were reaped between the looks,
+    /// s.
+    pub reaped_s: f64,
+    /// The processes whose reaped children took the most, most first.
+    pub reapers: Vec<ReapedShare>,
+}
+
+/// The CPU a process's children took that ended and were reaped (waited for) by it between
+/// two looks: a shell's commands, say.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ReapedShare {
+    /// The reaping process's id.
+    pub pid: u32,
+    /// Its name (`comm`).
+    pub name: String,
+    /// Its reaped children's CPU time, ms (in 10 ms steps).
+    pub cpu_ms: f64,
 }
 
 /// The CPU the threads outside `root`'s process tree took from `before` to `after`, with the
@@ -168,11 +194,33 @@ pub fn other_tasks(before: &Snapshot, after: &Snapshot, root: u32, top: usize) -
     let cpu_s = shares.iter().map(|s| s.cpu_ms).sum::<f64>() * 1e-3;
     let threads = shares.len();
     shares.truncate(top);
+    let mut reapers: Vec<ReapedShare> = after
+        .reaped
+        .iter()
+        .filter(|&(&pid, _)| !after.descends(before, pid, root))
+        .filter_map(|(&pid, (name, ticks))| {
+            // A process id reused by a new process counts whole, as a process new since.
+            let since = match before.reaped.get(&pid) {
+                Some((n, b)) if n == name && b <= ticks => ticks - b,
+                _ => *ticks,
+            };
+            (since > 0).then(|| ReapedShare {
+                pid,
+                name: name.clone(),
+                cpu_ms: since as f64 * MS_PER_TICK,
+            })
+        })
+        .collect();
+    reapers.sort_by(|a, b| b.cpu_ms.total_cmp(&a.cpu_ms).then(a.pid.cmp(&b.pid)));
+    let reaped_s = reapers.iter().map(|r| r.cpu_ms).sum::<f64>() * 1e-3;
+    reapers.truncate(top);
     OtherTasks {
         excluded_root: root,
         cpu_s,
         threads,
         top: shares,
+        reaped_s,
+        reapers,
     }
 }
 
@@ -189,11 +237,29 @@ fn parse_schedstat(s: &str) -> Option<(u64, u64)> {
     Some((run, runs))
 }
 
-/// The parent's pid from a process's `stat`: `pid (comm) state ppid …`, where comm may hold
-/// spaces and parentheses, so the fields after it are found from its last `)`.
-fn parent_of(stat: &str) -> Option<u32> {
-    let rest = &stat[stat.rfind(')')? + 1..];
-    rest.split_ascii_whitespace().nth(1)?.parse().ok()
+/// What a process's `stat` tells of it here.
+#[derive(Debug, PartialEq)]
+struct Stat {
+    name: String,
+    ppid: u32,
+    /// `cutime + cstime`, ticks.
+    children_ticks: u64,
+}
+
+/// A process's `stat`: `pid (comm) state ppid … cutime cstime …` (fields 16 and 17), where
+/// comm may hold spaces and parentheses, so the fields after it are found from its last `)`.
+fn parse_stat(stat: &str) -> Option<Stat> {
+    let open = stat.find('(')?;
+    let close = stat.rfind(')')?;
+    let name = stat.get(open + 1..close)?.to_string();
+    let f: Vec<&str> = stat[close + 1..].split_ascii_whitespace().collect();
+    // After comm, the 0-based field i is the stat's field i + 3.
+    let number = |i: usize| f.get(i).and_then(|v| v.parse::<u64>().ok());
+    Some(Stat {
+        name,
+        ppid: u32::try_from(number(1)?).ok()?,
+        children_ticks: number(13)? + number(14)?,
+    })
 }
 
 #[cfg(test)]
@@ -214,13 +280,17 @@ mod tests {
         }
 
         fn process(&self, pid: u32, comm: &str, ppid: u32) {
+            self.reaper(pid, comm, ppid, 0, 0);
+        }
+
+        /// A process whose reaped children have had `cutime` and `cstime` ticks.
+        fn reaper(&self, pid: u32, comm: &str, ppid: u32, cutime: u64, cstime: u64) {
             let dir = self.0.join(pid.to_string());
             std::fs::create_dir_all(dir.join("task")).unwrap();
-            std::fs::write(
-                dir.join("stat"),
-                format!("{pid} ({comm}) S {ppid} 1 1 0 -1\n"),
-            )
-            .unwrap();
+            let stat = format!(
+                "{pid} ({comm}) S {ppid} 1 1 0 -1 4194560 1 2 3 4 5 6 {cutime} {cstime} 20 0\n"
+            );
+            std::fs::write(dir.join("stat"), stat).unwrap();
         }
 
         fn thread(&self, pid: u32, tid: u32, comm: &str, run_ns: u64, runs: u64) {
@@ -248,7 +318,7 @@ mod tests {
         // A node: the launcher's child, with a thread of its own.
         t.process(101, "padstream-ekf", 100);
         t.thread(101, 101, "padstream-ekf", 0, 1);
-        t.process(50, "bash", 1);
+        t.reaper(50, "bash", 1, 100, 20);
         t.thread(50, 50, "bash", 9_000_000, 3);
         t.process(60, "gone", 1);
         t.thread(60, 60, "gone", 1_000, 1);
@@ -260,8 +330,11 @@ mod tests {
         // A grandchild of the launcher, started since, of a node's shell.
         t.process(103, "python3", 101);
         t.thread(103, 103, "python3", 2_000_000_000, 700);
-        // Ran nothing since the first look.
+        // Ran nothing since the first look, but reaped 3.3 s of its commands; the launcher
+        // reaped its nodes (its tree is left out).
         t.thread(50, 50, "bash", 9_000_000, 3);
+        t.reaper(50, "bash", 1, 400, 50);
+        t.reaper(100, "padstream", 1, 900, 90);
         // Ended: gone with its account.
         std::fs::remove_dir_all(t.0.join("60")).unwrap();
         // New since.
@@ -286,6 +359,14 @@ mod tests {
             ("cat", 1.5, 2)
         );
         assert!((o.cpu_s - 0.7215).abs() < 1e-12, "{}", o.cpu_s);
+        let bash = ReapedShare {
+            pid: 50,
+            name: "bash".into(),
+            cpu_ms: 3300.0,
+        };
+        assert_eq!(o.reapers, vec![bash]);
+        // 3300 ms × 1e-3: within an ulp of 3.3 s.
+        assert!((o.reaped_s - 3.3).abs() < 1e-12, "{}", o.reaped_s);
         // Only the most.
         let one = other_tasks(&before, &after, 100, 1);
         assert_eq!((one.threads, one.top.len()), (2, 1));
@@ -295,15 +376,22 @@ mod tests {
     #[test]
     fn a_reused_thread_id_counts_whole() {
         let t = Tree::new("reused");
-        t.process(40, "old", 1);
+        t.reaper(40, "old", 1, 700, 0);
         t.thread(40, 40, "old", 8_000_000, 80);
         let before = Snapshot::take_in(&t.0);
         std::fs::remove_dir_all(t.0.join("40")).unwrap();
         // The same id, another process's thread, with less run time than the old one had.
         t.process(41, "new", 1);
         t.thread(41, 40, "new", 2_000_000, 4);
+        // The same process id, another process, whose children took less than the old one's.
+        t.reaper(40, "newer", 1, 3, 2);
         let after = Snapshot::take_in(&t.0);
         let o = other_tasks(&before, &after, 100, 5);
+        assert_eq!(o.reapers.len(), 1, "{o:?}");
+        assert_eq!(
+            (o.reapers[0].name.as_str(), o.reapers[0].cpu_ms),
+            ("newer", 50.0)
+        );
         assert_eq!(o.top.len(), 1);
         assert_eq!(
             (o.top[0].name.as_str(), o.top[0].cpu_ms, o.top[0].runs),
@@ -330,9 +418,15 @@ mod tests {
     }
 
     #[test]
-    fn parent_of_a_name_with_parentheses_and_spaces() {
-        assert_eq!(parent_of("7 (a) b (c)) S 42 7 7 0"), Some(42));
-        assert_eq!(parent_of("7 (x) S"), None);
+    fn stat_of_a_name_with_parentheses_and_spaces() {
+        let line = "7 (a) b (c)) S 42 7 7 0 -1 4194560 1 2 3 4 5 6 70 8 20 0";
+        let want = Stat {
+            name: "a) b (c)".into(),
+            ppid: 42,
+            children_ticks: 78,
+        };
+        assert_eq!(parse_stat(line), Some(want));
+        assert_eq!(parse_stat("7 (x) S 42 7 7 0"), None);
         assert_eq!(parse_schedstat("1 2 3\n"), Some((1, 3)));
         assert_eq!(parse_schedstat("1 2"), None);
     }

@@ -622,8 +622,9 @@ fn nodes_of(launch: &Launch) -> LatencyNodes {
     }
 }
 
-/// The other threads of the host `latency.json` lists (those that took the most CPU); the
-/// first [`HOST_TASKS_PRINTED`] are printed.
+/// The other threads of the host `latency.json` lists (those that took the most CPU), and the
+/// processes whose ended children took the most; the first [`HOST_TASKS_PRINTED`] of each are
+/// printed.
 const HOST_TASKS_LISTED: usize = 20;
 const HOST_TASKS_PRINTED: usize = 5;
 
@@ -687,6 +688,15 @@ fn report_latency(
                     "    {:<20} pid {:>7} tid {:>7}: {:>9.1} ms in {:>7} runs ({:.0} µs a run)",
                     t.name, t.pid, t.tid, t.cpu_ms, t.runs, t.mean_run_us
                 );
+            }
+            if !others.reapers.is_empty() {
+                println!(
+                    "  their ended children: {:.2} s of CPU; by the process that reaped them:",
+                    others.reaped_s
+                );
+                for r in others.reapers.iter().take(HOST_TASKS_PRINTED) {
+                    println!("    {:<20} pid {:>7}: {:>9.0} ms", r.name, r.pid, r.cpu_ms);
+                }
             }
             json["other_tasks"] = serde_json::to_value(others)?;
             json["other_tasks"]["wall_s"] = (*wall_s).into();
