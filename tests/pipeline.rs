@@ -374,13 +374,21 @@ fn a_latency_report_names_the_threads_beside_the_pipeline() {
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("latency.json")).unwrap()).unwrap();
     let others = &report["other_tasks"];
-    let listed = others["top"].as_array().expect("other_tasks.top");
     let wall_s = others["wall_s"].as_f64().unwrap();
-    let spun = listed
-        .iter()
-        .find(|t| t["pid"] == spinner.id())
-        .unwrap_or_else(|| panic!("the spinning shell is not listed: {others}"));
-    let spun_s = spun["cpu_ms"].as_f64().unwrap() * 1e-3;
+    // `other_tasks[list]`'s entry of process `pid`, its CPU time in s; none of the launcher's.
+    let cpu_s_of = |list: &str, pid: u32, what: &str| {
+        let entries = others[list].as_array().expect(list);
+        assert!(
+            entries.iter().all(|t| t["pid"] != launcher_pid),
+            "the launcher is in {list}: {others}"
+        );
+        let entry = entries
+            .iter()
+            .find(|t| t["pid"] == pid)
+            .unwrap_or_else(|| panic!("{what} is not in {list}: {others}"));
+        (entry.clone(), entry["cpu_ms"].as_f64().unwrap() * 1e-3)
+    };
+    let (spun, spun_s) = cpu_s_of("top", spinner.id(), "the spinning shell");
     // It can run all along on one of two CPUs; a tenth of it is left to it even when the
     // other tests of this file run beside it.
     assert!(
@@ -388,25 +396,13 @@ fn a_latency_report_names_the_threads_beside_the_pipeline() {
         "{spun}, {wall_s} s"
     );
     assert_eq!(spun["name"], "sh");
-    assert!(
-        listed.iter().all(|t| t["pid"] != launcher_pid),
-        "the launcher is listed: {others}"
-    );
     assert_eq!(others["excluded_root"], launcher_pid);
-    let reapers = others["reapers"].as_array().expect("other_tasks.reapers");
-    let forked = reapers
-        .iter()
-        .find(|r| r["pid"] == forker.id())
-        .unwrap_or_else(|| panic!("the forking shell's commands are not counted: {others}"));
+    // The launcher reaps its nodes: not counted either.
+    let (forked, forked_s) = cpu_s_of("reapers", forker.id(), "the forking shell");
     // Its commands share the CPUs with the spinner and the tests beside; in 10 ms steps.
-    let forked_s = forked["cpu_ms"].as_f64().unwrap() * 1e-3;
     assert!(
-        forked_s > 0.05 * wall_s && forked_s <= 2.0 * wall_s,
+        forked_s > 0.05 * wall_s && forked_s <= 1.01 * wall_s,
         "{forked}, {wall_s} s"
-    );
-    assert!(
-        reapers.iter().all(|r| r["pid"] != launcher_pid),
-        "the launcher's nodes are counted: {others}"
     );
 }
 

@@ -34,7 +34,8 @@ struct Account {
     runs: u64,
 }
 
-/// Every thread's scheduler account at one instant, and each process's parent.
+/// Every thread's scheduler account at one instant, and each process's parent and the CPU
+/// time of its children that ended and were reaped.
 #[derive(Debug, Clone, Default)]
 pub struct Snapshot {
     /// By thread id.
