@@ -247,7 +247,8 @@ pub fn run_monitored(args: Args, monitor: &mut dyn Monitor) -> anyhow::Result<()
     let host_before = args
         .latency
         .then(padstream::nodes::host_tasks::Snapshot::take)
-        .flatten();
+        .flatten()
+        .map(|s| (s, std::time::Instant::now()));
     // Each attempt runs on a bus prefix of its own: nothing of a failed attempt (a dead
     // node's ports, a message in a queue) can reach the next.
     let ended = loop {
@@ -358,7 +359,7 @@ pub fn run_monitored(args: Args, monitor: &mut dyn Monitor) -> anyhow::Result<()
         }
     };
     bar.finish_and_clear();
-    let host = host_before.and_then(|before| {
+    let host = host_before.and_then(|(before, looked)| {
         let after = padstream::nodes::host_tasks::Snapshot::take()?;
         let others = padstream::nodes::host_tasks::other_tasks(
             &before,
@@ -366,7 +367,7 @@ pub fn run_monitored(args: Args, monitor: &mut dyn Monitor) -> anyhow::Result<()
             std::process::id(),
             HOST_TASKS_LISTED,
         );
-        Some((others, started.elapsed().as_secs_f64()))
+        Some((others, looked.elapsed().as_secs_f64()))
     });
     // How far the product got, for the status line and a failed run's summary.
     let reached_s = done_ns.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9;
@@ -632,8 +633,8 @@ const HOST_TASKS_PRINTED: usize = 5;
 /// primary filter's log also the two hops, gyro → filter (the filter's wake-up, merge and
 /// update, up to its send) and filter → product (the product's wake-up), to show which one
 /// the tail is in. The first 10 s of mission time are start-up (connections, a replay ready
-/// late) and left out. `host`: the CPU the host's other tasks took during the launch (and its
-/// wall time, s), what may have delayed the nodes.
+/// late) and left out. `host`: the CPU the host's other tasks took during the launch, what may
+/// have delayed the nodes, and the wall time between the two looks, s.
 fn report_latency(
     dir: &Path,
     out: &Path,
